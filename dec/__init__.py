@@ -1,0 +1,13 @@
+"""dec: discrete exterior calculus on general polygon meshes (Ptáčková & Velho 2021).
+
+Pure numpy + scipy; no Blender. Importable as ``dec`` (repo root on sys.path) or as the add-on's
+subpackage. See docs/ and the operator specification (pv21_spec.md) for the formulas.
+"""
+from .mesh import FaceGroup, MeshError, PolyMesh
+from .operators import DEC
+from .forms import deRham0, deRham1, deRham2, flat, sharp
+from .wedge import wedge, wedge_matrix
+from .hodge import face_star1_blocks, side_vectors
+
+__all__ = ["PolyMesh", "MeshError", "FaceGroup", "DEC", "deRham0", "deRham1", "deRham2",
+           "flat", "sharp", "wedge", "wedge_matrix", "face_star1_blocks", "side_vectors"]

@@ -1,0 +1,356 @@
+"""Polygon mesh: topology in CSR form, oriented edges, signed incidence, cached geometry (spec §1).
+
+Faces are stored as CSR arrays (``face_offsets``, ``face_vertices``), the layout of Blender's
+``loop_start`` + ``.corner_vert``. For vectorised per-face work the faces are also grouped by degree:
+each :class:`FaceGroup` holds the faces of one degree n as (m, n) arrays of vertex indices, edge indices
+and incidence signs, so every per-face formula is a batched numpy expression over one group.
+
+Edge orientation (spec §1): edge e = [a -> b] with a < b. A 1-form's value on e is its integral from
+a to b. The incidence sign of side i of face f is sigma_{f,i} = +1 when the side runs a -> b.
+"""
+from functools import cached_property
+
+import numpy as np
+
+
+class MeshError(ValueError):
+    """Invalid mesh input; the message names the offending vertex, edge or face."""
+
+
+class FaceGroup:
+    """The faces of one degree ``n``.
+
+    Attributes: ``n``; ``faces`` (m,) face indices; ``verts`` (m, n) vertex indices in face order;
+    ``edges`` (m, n) edge of side i = [v_i -> v_{i+1}]; ``signs`` (m, n) float +-1 = sigma_{f,i};
+    ``corners`` (m, n) corner (CSR) indices.
+    """
+
+    __slots__ = ("n", "faces", "verts", "edges", "signs", "corners")
+
+    def __init__(self, n, faces, verts, edges, signs, corners):
+        self.n, self.faces, self.verts = n, faces, verts
+        self.edges, self.signs, self.corners = edges, signs, corners
+
+    def __repr__(self):
+        return f"FaceGroup(n={self.n}, faces={len(self.faces)})"
+
+
+def _as_vertices(vertices):
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise MeshError(f"vertices must be an (n, 3) array of coordinates, got shape {v.shape}")
+    bad = ~np.isfinite(v).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise MeshError(f"vertex {i} has a non-finite coordinate {tuple(v[i])} "
+                        f"({int(bad.sum())} such vertices)")
+    return np.ascontiguousarray(v)
+
+
+def _faces_to_csr(faces):
+    if isinstance(faces, np.ndarray) and faces.ndim == 2:
+        m, n = faces.shape
+        if not np.issubdtype(faces.dtype, np.integer):
+            raise MeshError(f"face indices must be integers, got dtype {faces.dtype}")
+        return np.arange(0, m * n + 1, n, dtype=np.int64), faces.astype(np.int64).ravel()
+    faces = list(faces)
+    lengths = np.fromiter((len(f) for f in faces), dtype=np.int64, count=len(faces))
+    offsets = np.zeros(len(faces) + 1, dtype=np.int64)
+    np.cumsum(lengths, out=offsets[1:])
+    flat = [i for f in faces for i in f]
+    arr = np.asarray(flat)
+    if arr.size and not np.issubdtype(arr.dtype, np.integer):
+        raise MeshError(f"face indices must be integers, got {arr.dtype} values")
+    return offsets, arr.astype(np.int64)
+
+
+class PolyMesh:
+    """A consistently oriented polygon surface mesh (spec §1).
+
+    ``PolyMesh(vertices, faces)`` with vertices (nV, 3) and faces a list of index sequences (or an
+    (m, n) integer array), or ``PolyMesh.from_csr(vertices, face_offsets, face_vertices)``.
+
+    Validation raises :class:`MeshError` naming the first offending element: non-finite coordinates,
+    faces with fewer than 3 vertices, out-of-range or repeated indices in a face, an edge shared by more
+    than 2 faces, two faces traversing an edge in the same direction (inconsistent orientation or a
+    duplicated face), faces of zero area, and vertices used by no face.
+
+    Unused vertices are rejected unless ``drop_unused=True``; then they are dropped and
+    ``vertex_ids[i]`` gives the input index of vertex i (``scatter_vertices`` maps values back).
+    Several components and boundaries are valid.
+    """
+
+    def __init__(self, vertices, faces, *, drop_unused=False):
+        offsets, corner_verts = _faces_to_csr(faces)
+        self._build(vertices, offsets, corner_verts, drop_unused)
+
+    @classmethod
+    def from_csr(cls, vertices, face_offsets, face_vertices, *, drop_unused=False):
+        """Build from CSR arrays: face f has vertices ``face_vertices[face_offsets[f]:face_offsets[f+1]]``.
+
+        ``face_offsets`` may have nF entries (Blender's ``loop_start``) or nF + 1 (with the total).
+        """
+        fv = np.asarray(face_vertices)
+        if fv.size and not np.issubdtype(fv.dtype, np.integer):
+            raise MeshError(f"face indices must be integers, got dtype {fv.dtype}")
+        off = np.asarray(face_offsets, dtype=np.int64).ravel()
+        if off.size == 0 or off[-1] != fv.size:
+            off = np.append(off, fv.size)
+        if off[0] != 0 or np.any(np.diff(off) < 0):
+            raise MeshError("face offsets must start at 0 and be non-decreasing")
+        self = cls.__new__(cls)
+        self._build(vertices, off, fv.astype(np.int64).ravel(), drop_unused)
+        return self
+
+    # ------------------------------------------------------------------ construction / validation
+    def _build(self, vertices, offsets, corner_verts, drop_unused):
+        v = _as_vertices(vertices)
+        n_in = len(v)
+        degree = np.diff(offsets)
+        if len(degree) == 0:
+            raise MeshError("the mesh has no faces")
+        small = np.flatnonzero(degree < 3)
+        if small.size:
+            f = int(small[0])
+            raise MeshError(f"face {f} has {int(degree[f])} vertices; a face needs at least 3 "
+                            f"({small.size} such faces)")
+        out = (corner_verts < 0) | (corner_verts >= n_in)
+        if out.any():
+            c = int(np.flatnonzero(out)[0])
+            f = int(np.searchsorted(offsets, c, side="right") - 1)
+            raise MeshError(f"face {f} uses vertex index {int(corner_verts[c])}, "
+                            f"outside 0..{n_in - 1}")
+        used = np.zeros(n_in, dtype=bool)
+        used[corner_verts] = True
+        if not used.all():
+            unused = np.flatnonzero(~used)
+            if not drop_unused:
+                raise MeshError(f"vertex {int(unused[0])} is used by no face ({unused.size} unused "
+                                f"vertices); remove them or pass drop_unused=True")
+            remap = np.cumsum(used) - 1
+            corner_verts = remap[corner_verts]
+            self.vertex_ids = np.flatnonzero(used)
+            v = v[used]
+        else:
+            self.vertex_ids = np.arange(n_in)
+        self.n_input_vertices = n_in
+        v.setflags(write=False)
+        self.vertices = v
+        self.face_offsets = offsets
+        self.face_vertices = corner_verts
+        self.face_degree = degree
+        face_of_corner = np.repeat(np.arange(len(degree)), degree)
+        self.corner_face = face_of_corner
+        nxt = np.arange(1, len(corner_verts) + 1)
+        nxt[offsets[1:] - 1] = offsets[:-1]
+        self.corner_next = nxt
+        self._check_repeated_vertices()
+        self._build_edges()
+        self._build_groups()
+        self._check_areas()
+
+    def _build_edges(self):
+        nv = len(self.vertices)
+        tail = self.face_vertices
+        head = self.face_vertices[self.corner_next]
+        lo, hi = np.minimum(tail, head), np.maximum(tail, head)
+        key = lo * nv + hi
+        order = np.argsort(key, kind="stable")
+        sk = key[order]
+        start = np.ones(len(sk), dtype=bool)
+        start[1:] = sk[1:] != sk[:-1]
+        edge_of_sorted = np.cumsum(start) - 1
+        corner_edge = np.empty(len(key), dtype=np.int64)
+        corner_edge[order] = edge_of_sorted
+        first = order[start]
+        edges = np.stack([lo[first], hi[first]], axis=1)
+        count = np.bincount(corner_edge, minlength=len(edges))
+        over = np.flatnonzero(count > 2)
+        if over.size:
+            e = int(over[0])
+            fs = np.unique(self.corner_face[corner_edge == e])
+            raise MeshError(f"edge {edges[e, 0]}-{edges[e, 1]} is shared by {int(count[e])} faces "
+                            f"({', '.join(map(str, fs[:6]))}): the mesh is not manifold "
+                            f"({over.size} such edges)")
+        sign = np.where(tail < head, 1.0, -1.0)
+        # an interior edge must be traversed once in each direction
+        sgn_sum = np.bincount(corner_edge, weights=sign, minlength=len(edges))
+        bad = np.flatnonzero((count == 2) & (sgn_sum != 0))
+        if bad.size:
+            e = int(bad[0])
+            fs = np.unique(self.corner_face[corner_edge == e])
+            raise MeshError(f"faces {fs[0]} and {fs[-1]} both traverse edge {edges[e, 0]}-{edges[e, 1]} "
+                            f"in the same direction: inconsistent orientation, or a duplicated face "
+                            f"({bad.size} such edges)")
+        self.edges = edges
+        self.corner_edge = corner_edge
+        self.corner_sign = sign
+        self.edge_face_count = count
+
+    def _build_groups(self):
+        groups = []
+        for n in np.unique(self.face_degree):
+            faces = np.flatnonzero(self.face_degree == n)
+            corners = self.face_offsets[faces][:, None] + np.arange(n)[None, :]
+            groups.append(FaceGroup(int(n), faces, self.face_vertices[corners],
+                                    self.corner_edge[corners], self.corner_sign[corners], corners))
+        self.groups = groups
+
+    def _check_repeated_vertices(self):
+        for n in np.unique(self.face_degree):
+            faces = np.flatnonzero(self.face_degree == n)
+            s = np.sort(self.face_vertices[self.face_offsets[faces][:, None] + np.arange(n)], axis=1)
+            rep = np.flatnonzero((s[:, 1:] == s[:, :-1]).any(axis=1))
+            if rep.size:
+                row = s[int(rep[0])]
+                vtx = int(row[1:][row[1:] == row[:-1]][0])
+                raise MeshError(f"face {int(faces[rep[0]])} repeats vertex {vtx} "
+                                f"({rep.size} faces of degree {n} repeat a vertex)")
+
+    def _check_areas(self):
+        # zero area relative to the face's own size: |a_f| <= 1e-12 * sum_i |E_i|^2 (scale-free)
+        area = self.face_areas
+        sq = np.bincount(self.corner_face, weights=self._corner_edge_sqlen, minlength=self.n_faces)
+        bad = np.flatnonzero(area <= 1e-12 * sq)
+        if bad.size:
+            f = int(bad[0])
+            raise MeshError(f"face {f} has zero area (degenerate or collinear vertices "
+                            f"{list(self.face(f))}); {bad.size} such faces")
+
+    # ------------------------------------------------------------------ topology
+    @property
+    def n_vertices(self):
+        return len(self.vertices)
+
+    @property
+    def n_edges(self):
+        return len(self.edges)
+
+    @property
+    def n_faces(self):
+        return len(self.face_degree)
+
+    @property
+    def n_corners(self):
+        return len(self.face_vertices)
+
+    def face(self, f):
+        """Vertex indices of face f, in order."""
+        return self.face_vertices[self.face_offsets[f]:self.face_offsets[f + 1]]
+
+    @cached_property
+    def boundary_edges(self):
+        """Edges with exactly one adjacent face (bool mask, nE)."""
+        return self.edge_face_count == 1
+
+    @cached_property
+    def boundary_vertices(self):
+        """Vertices on a boundary edge (bool mask, nV)."""
+        mask = np.zeros(self.n_vertices, dtype=bool)
+        mask[self.edges[self.boundary_edges].ravel()] = True
+        return mask
+
+    @cached_property
+    def euler_characteristic(self):
+        return self.n_vertices - self.n_edges + self.n_faces
+
+    @cached_property
+    def vertex_components(self):
+        """(count, label per vertex) of the connected components (through edges)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        nv = self.n_vertices
+        a = coo_matrix((np.ones(self.n_edges), (self.edges[:, 0], self.edges[:, 1])), shape=(nv, nv))
+        return connected_components(a, directed=False)
+
+    def scatter_vertices(self, values, fill=0.0):
+        """Map per-vertex values of this mesh back to the input vertex numbering (see ``drop_unused``)."""
+        values = np.asarray(values)
+        out = np.full((self.n_input_vertices,) + values.shape[1:], fill, dtype=values.dtype)
+        out[self.vertex_ids] = values
+        return out
+
+    # ------------------------------------------------------------------ geometry (spec §1), cached
+    def group_positions(self, g):
+        """(m, n, 3) vertex positions of the faces of group g."""
+        return self.vertices[g.verts]
+
+    @cached_property
+    def _corner_edge_vectors(self):
+        return self.vertices[self.face_vertices[self.corner_next]] - self.vertices[self.face_vertices]
+
+    @cached_property
+    def _corner_edge_sqlen(self):
+        e = self._corner_edge_vectors
+        return np.einsum("ij,ij->i", e, e)
+
+    @cached_property
+    def face_centroids(self):
+        """Vertex centroid c_f = (1/n) sum_i x_{v_i} (spec §1), (nF, 3)."""
+        x = self.vertices[self.face_vertices]
+        return np.stack([np.bincount(self.corner_face, weights=x[:, k], minlength=self.n_faces)
+                         for k in range(3)], axis=1) / self.face_degree[:, None]
+
+    @cached_property
+    def face_vector_areas(self):
+        """Vector area a_f = 1/2 sum_i x_i x x_{i+1} (spec §1), computed about c_f for accuracy, (nF, 3)."""
+        c = self.face_centroids[self.corner_face]
+        p = self.vertices[self.face_vertices] - c
+        q = self.vertices[self.face_vertices[self.corner_next]] - c
+        cr = np.cross(p, q)
+        return 0.5 * np.stack([np.bincount(self.corner_face, weights=cr[:, k], minlength=self.n_faces)
+                               for k in range(3)], axis=1)
+
+    @cached_property
+    def face_areas(self):
+        """|f| = ||a_f|| (spec §1), (nF,)."""
+        return np.linalg.norm(self.face_vector_areas, axis=1)
+
+    @cached_property
+    def face_normals(self):
+        """Unit normal n_f = a_f / |f| (spec §1), (nF, 3)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return self.face_vector_areas / self.face_areas[:, None]
+
+    @cached_property
+    def vertex_areas(self):
+        """Lumped vertex area A_v = sum_{f ∋ v} |f| / n_f (spec §1), (nV,)."""
+        w = (self.face_areas / self.face_degree)[self.corner_face]
+        return np.bincount(self.face_vertices, weights=w, minlength=self.n_vertices)
+
+    @cached_property
+    def edge_vectors(self):
+        """x_b - x_a for e = [a -> b], (nE, 3)."""
+        return self.vertices[self.edges[:, 1]] - self.vertices[self.edges[:, 0]]
+
+    @cached_property
+    def edge_lengths(self):
+        """|e|, (nE,)."""
+        return np.linalg.norm(self.edge_vectors, axis=1)
+
+    @cached_property
+    def edge_midpoints(self):
+        return 0.5 * (self.vertices[self.edges[:, 0]] + self.vertices[self.edges[:, 1]])
+
+    @cached_property
+    def mean_edge_length(self):
+        return float(self.edge_lengths.mean())
+
+    def with_vertices(self, vertices):
+        """Same topology, new positions (no re-validation of topology; areas are re-checked)."""
+        new = PolyMesh.__new__(PolyMesh)
+        for k in ("vertex_ids", "n_input_vertices", "face_offsets", "face_vertices", "face_degree",
+                  "corner_face", "corner_next", "edges", "corner_edge", "corner_sign",
+                  "edge_face_count", "groups"):
+            setattr(new, k, getattr(self, k))
+        v = _as_vertices(vertices)
+        if v.shape != self.vertices.shape:
+            raise MeshError(f"expected {self.vertices.shape} vertex array, got {v.shape}")
+        v.setflags(write=False)
+        new.vertices = v
+        new._check_areas()
+        return new
+
+    def __repr__(self):
+        hist = ", ".join(f"{g.n}-gon:{len(g.faces)}" for g in self.groups)
+        return f"PolyMesh(V={self.n_vertices}, E={self.n_edges}, F={self.n_faces}; {hist})"

@@ -1,0 +1,126 @@
+"""Generated test meshes (all consistently oriented, normals +z or outward).
+
+Used by the convergence study (spec §7.3), the tests, benchmarks and demos.
+"""
+import numpy as np
+
+from .mesh import PolyMesh
+
+
+def _jitter_interior(xy, interior, amount, seed):
+    if amount <= 0:
+        return xy
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(0.0, 2.0 * np.pi, size=len(xy))
+    step = amount * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    return xy + step * interior[:, None]
+
+
+def grid_vertices(N, M=None, lo=-1.0, hi=1.0):
+    """(N+1)(M+1) grid points on [lo, hi]^2, index j*(N+1) + i."""
+    M = N if M is None else M
+    x, y = np.meshgrid(np.linspace(lo, hi, N + 1), np.linspace(lo, hi, M + 1))
+    return np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+
+
+def _grid_interior(N, M):
+    i, j = np.meshgrid(np.arange(N + 1), np.arange(M + 1))
+    return ((i > 0) & (i < N) & (j > 0) & (j < M)).ravel()
+
+
+def grid(N, kind="quad", jitter=0.0, seed=0, M=None, lo=-1.0, hi=1.0):
+    """Planar N x M grid on [lo, hi]^2: kind "quad", or "tri" (each quad split along the same diagonal).
+
+    Interior vertices are moved by ``jitter`` x h (h = (hi - lo)/N) in a random direction (spec §7.3).
+    """
+    M = N if M is None else M
+    v = grid_vertices(N, M, lo, hi)
+    h = (hi - lo) / N
+    v[:, :2] = _jitter_interior(v[:, :2], _grid_interior(N, M), jitter * h, seed)
+    i, j = np.meshgrid(np.arange(N), np.arange(M))
+    a = (j * (N + 1) + i).ravel()
+    b, c, d = a + 1, a + N + 2, a + N + 1
+    if kind == "quad":
+        faces = np.stack([a, b, c, d], axis=1)
+    elif kind == "tri":
+        faces = np.concatenate([np.stack([a, b, c], axis=1), np.stack([a, c, d], axis=1)])
+    else:
+        raise ValueError(f"kind must be 'quad' or 'tri', not {kind!r}")
+    return PolyMesh(v, faces)
+
+
+def hexquad(N, jitter=0.15, seed=0, lo=-1.0, hi=1.0):
+    """Brick pattern on an N x N grid: horizontally adjacent quad pairs merged into hexagons, offset by
+    one quad in every other row, the leftover boundary quads kept; interior vertices jittered by
+    ``jitter`` x h (spec §7.3 "hexquad")."""
+    v = grid_vertices(N, N, lo, hi)
+    v[:, :2] = _jitter_interior(v[:, :2], _grid_interior(N, N), jitter * (hi - lo) / N, seed)
+    vid = lambda i, j: j * (N + 1) + i
+    hexes, quads = [], []
+    for j in range(N):                      # loop over rows only: O(N) Python work
+        start = j % 2
+        if start:
+            quads.append((0, j))
+        i = np.arange(start, N - 1, 2)
+        hexes.append(np.stack([vid(i, j), vid(i + 1, j), vid(i + 2, j),
+                               vid(i + 2, j + 1), vid(i + 1, j + 1), vid(i, j + 1)], axis=1))
+        last = i[-1] + 2 if len(i) else start
+        if last < N:
+            quads.append((last, j))
+    faces = [list(r) for r in np.concatenate(hexes)]
+    faces += [[vid(i, j), vid(i + 1, j), vid(i + 1, j + 1), vid(i, j + 1)] for i, j in quads]
+    return PolyMesh(v, faces)
+
+
+def hex_grid_csr(N, M=None):
+    """Vertices and (m, 6) hexagon faces of a brick pattern without leftover quads (for benchmarks):
+    N even, every row offset, the mesh periodic in nothing; leftovers dropped."""
+    M = N if M is None else M
+    v = grid_vertices(N, M)
+    rows = []
+    for j in range(M):
+        i = np.arange(j % 2, N - 1, 2)
+        a = j * (N + 1) + i
+        rows.append(np.stack([a, a + 1, a + 2, a + N + 3, a + N + 2, a + N + 1], axis=1))
+    faces = np.concatenate(rows)
+    used = np.zeros(len(v), dtype=bool)
+    used[faces] = True
+    remap = np.cumsum(used) - 1
+    return v[used], remap[faces]
+
+
+def torus(nu, nv, R=1.0, r=0.5, jitter=0.0, seed=0):
+    """Quad torus of revolution about z: x = (R + r cos v) cos u, y = (R + r cos v) sin u, z = r sin v;
+    nu x nv quads, outward normals. ``jitter`` moves (u, v) by jitter x (2 pi/n) in a random direction."""
+    iu, iv = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    u = 2 * np.pi * iu.ravel() / nu
+    w = 2 * np.pi * iv.ravel() / nv
+    if jitter > 0:
+        rng = np.random.default_rng(seed)
+        th = rng.uniform(0, 2 * np.pi, u.size)
+        u = u + jitter * (2 * np.pi / nu) * np.cos(th)
+        w = w + jitter * (2 * np.pi / nv) * np.sin(th)
+    rho = R + r * np.cos(w)
+    verts = np.stack([rho * np.cos(u), rho * np.sin(u), r * np.sin(w)], axis=1)
+    idx = lambda a, b: (a % nu) * nv + (b % nv)
+    a, b = iu.ravel(), iv.ravel()
+    faces = np.stack([idx(a, b), idx(a + 1, b), idx(a + 1, b + 1), idx(a, b + 1)], axis=1)
+    return PolyMesh(verts, faces)
+
+
+def uv_sphere(nu, nv, radius=1.0):
+    """UV sphere: nv - 2 rings of nu quads and a triangle fan at each pole, outward normals."""
+    theta = np.pi * np.arange(1, nv) / nv
+    phi = 2 * np.pi * np.arange(nu) / nu
+    th, ph = np.meshgrid(theta, phi, indexing="ij")
+    ring = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1).reshape(-1, 3)
+    verts = np.concatenate([[[0, 0, 1.0]], ring, [[0, 0, -1.0]]]) * radius
+    south = len(verts) - 1
+    vid = lambda k, i: 1 + k * nu + (i % nu)
+    k, i = np.meshgrid(np.arange(nv - 2), np.arange(nu), indexing="ij")
+    k, i = k.ravel(), i.ravel()
+    quads = np.stack([vid(k, i), vid(k + 1, i), vid(k + 1, i + 1), vid(k, i + 1)], axis=1)
+    i = np.arange(nu)
+    north = np.stack([np.zeros(nu, dtype=int), vid(0, i), vid(0, i + 1)], axis=1)
+    southf = np.stack([vid(nv - 2, i), np.full(nu, south), vid(nv - 2, i + 1)], axis=1)
+    return PolyMesh(verts, [list(f) for f in quads] + [list(f) for f in north] + [list(f) for f in southf])
