@@ -120,6 +120,10 @@ class PolyMesh:
             f = int(np.searchsorted(offsets, c, side="right") - 1)
             raise MeshError(f"face {f} uses vertex index {int(corner_verts[c])}, "
                             f"outside 0..{n_in - 1}")
+        self.face_offsets = offsets
+        self.face_degree = degree
+        self.face_vertices = corner_verts
+        self._check_repeated_vertices()
         used = np.zeros(n_in, dtype=bool)
         used[corner_verts] = True
         if not used.all():
@@ -136,15 +140,12 @@ class PolyMesh:
         self.n_input_vertices = n_in
         v.setflags(write=False)
         self.vertices = v
-        self.face_offsets = offsets
         self.face_vertices = corner_verts
-        self.face_degree = degree
         face_of_corner = np.repeat(np.arange(len(degree)), degree)
         self.corner_face = face_of_corner
         nxt = np.arange(1, len(corner_verts) + 1)
         nxt[offsets[1:] - 1] = offsets[:-1]
         self.corner_next = nxt
-        self._check_repeated_vertices()
         self._build_edges()
         self._build_groups()
         self._check_areas()
@@ -169,6 +170,7 @@ class PolyMesh:
         if over.size:
             e = int(over[0])
             fs = np.unique(self.corner_face[corner_edge == e])
+            self._raise_if_duplicated(fs)
             raise MeshError(f"edge {edges[e, 0]}-{edges[e, 1]} is shared by {int(count[e])} faces "
                             f"({', '.join(map(str, fs[:6]))}): the mesh is not manifold "
                             f"({over.size} such edges)")
@@ -179,6 +181,7 @@ class PolyMesh:
         if bad.size:
             e = int(bad[0])
             fs = np.unique(self.corner_face[corner_edge == e])
+            self._raise_if_duplicated(fs)
             raise MeshError(f"faces {fs[0]} and {fs[-1]} both traverse edge {edges[e, 0]}-{edges[e, 1]} "
                             f"in the same direction: inconsistent orientation, or a duplicated face "
                             f"({bad.size} such edges)")
@@ -186,6 +189,15 @@ class PolyMesh:
         self.corner_edge = corner_edge
         self.corner_sign = sign
         self.edge_face_count = count
+
+    def _raise_if_duplicated(self, faces):
+        """Name a duplicated face among the faces around an offending edge (error path only)."""
+        sets = [frozenset(self.face(f).tolist()) for f in faces]
+        for i in range(len(faces)):
+            for j in range(i + 1, len(faces)):
+                if sets[i] == sets[j]:
+                    raise MeshError(f"faces {int(faces[i])} and {int(faces[j])} use the same vertices "
+                                    f"{sorted(sets[i])} (a duplicated face)")
 
     def _build_groups(self):
         groups = []

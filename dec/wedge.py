@@ -20,7 +20,7 @@ from .incidence import edge_vertex_average, face_vertex_average, restrict_1form
 @lru_cache(maxsize=None)
 def _wedge_matrix_cached(n):
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    w = 0.5 - ((j - i) % n) / n
+    w = (n - 2.0 * ((j - i) % n)) / (2.0 * n)      # = 1/2 - k/n, exactly antisymmetric in floating point
     np.fill_diagonal(w, 0.0)
     w.setflags(write=False)
     return w

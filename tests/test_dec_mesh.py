@@ -1,0 +1,105 @@
+"""PolyMesh construction and validation: bad input raises MeshError naming the offending element."""
+import numpy as np
+import pytest
+
+import dec
+from dec import primitives as P
+
+from meshes import data_mesh
+
+SQ = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0], [2, 1, 0]]
+
+
+def test_counts_edges_and_orientation():
+    m = dec.PolyMesh(SQ, [[0, 1, 2, 3], [1, 4, 5, 2]])
+    assert (m.n_vertices, m.n_edges, m.n_faces) == (6, 7, 2)
+    assert (m.edges[:, 0] < m.edges[:, 1]).all()
+    assert m.boundary_edges.sum() == 6 and m.boundary_vertices.all()
+    shared = np.flatnonzero(~m.boundary_edges)
+    assert m.edges[shared].tolist() == [[1, 2]]
+    np.testing.assert_allclose(m.face_areas, [1, 1])
+    np.testing.assert_allclose(m.vertex_areas, [0.25, 0.5, 0.5, 0.25, 0.25, 0.25])
+
+
+def test_from_csr_matches_list_input_and_accepts_loop_start():
+    faces = [[0, 1, 2, 3], [1, 4, 5, 2]]
+    a = dec.PolyMesh(SQ, faces)
+    b = dec.PolyMesh.from_csr(SQ, [0, 4], [0, 1, 2, 3, 1, 4, 5, 2])          # Blender's loop_start
+    c = dec.PolyMesh.from_csr(SQ, [0, 4, 8], np.array([0, 1, 2, 3, 1, 4, 5, 2], dtype=np.int32))
+    for m in (b, c):
+        np.testing.assert_array_equal(m.edges, a.edges)
+        np.testing.assert_array_equal(m.corner_edge, a.corner_edge)
+
+
+def test_several_components_and_boundary_are_valid():
+    m = dec.PolyMesh(SQ + [[5, 5, 0], [6, 5, 0], [5, 6, 0]], [[0, 1, 2, 3], [1, 4, 5, 2], [6, 7, 8]])
+    count, _ = m.vertex_components
+    assert count == 2 and m.n_faces == 3
+
+
+@pytest.mark.parametrize("verts, faces, message", [
+    (SQ, [[0, 1, 2, 3], [1, 4, 9]], "face 1 uses vertex index 9"),
+    (SQ, [[0, 1, -1]], "face 0 uses vertex index -1"),
+    (SQ, [[0, 1, 2, 3], [1, 4]], "face 1 has 2 vertices"),
+    (SQ, [[0, 1, 2, 1], [1, 4, 5, 2]], "face 0 repeats vertex 1"),
+    (SQ, [[0, 1, 1, 2, 3], [1, 4, 5, 2]], "face 0 repeats vertex 1"),
+    (SQ, [[0, 1, 2, 3], [2, 5, 4, 1]], "faces 0 and 1 both traverse edge 1-2"),
+    (SQ, [[0, 1, 2, 3], [1, 4, 5, 2], [2, 3, 0, 1]], "faces 0 and 2 use the same vertices"),
+    (SQ, [[0, 1, 2, 3], [1, 4, 5, 2], [1, 4, 5, 2]], "faces 1 and 2 use the same vertices"),
+    (SQ + [[1, -1, 0]], [[0, 1, 2, 3], [1, 4, 5, 2], [1, 2, 6]], "edge 1-2 is shared by 3 faces"),
+    ([[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[0, 1, 2]], "face 0 has zero area"),
+    ([[0, 0, 0], [1, 0, 0], [1, 1, np.nan], [0, 1, 0]], [[0, 1, 2, 3]], "vertex 2 has a non-finite"),
+    ([[0, 0, 0], [1, 0, 0], [1, 1, np.inf], [0, 1, 0]], [[0, 1, 2, 3]], "vertex 2 has a non-finite"),
+    (SQ, [[0, 1, 2, 3]], "vertex 4 is used by no face"),
+    (SQ, [], "no faces"),
+    (np.zeros((3, 2)), [[0, 1, 2]], "(n, 3)"),
+    (SQ, [[0, 1.5, 2]], "integers"),
+])
+def test_bad_input_names_the_culprit(verts, faces, message):
+    with pytest.raises(dec.MeshError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        dec.PolyMesh(verts, faces)
+
+
+def test_drop_unused_vertices_and_map_back():
+    v = SQ + [[9, 9, 9]]
+    m = dec.PolyMesh(v, [[0, 1, 2, 3]], drop_unused=True)
+    assert m.n_vertices == 4 and m.vertex_ids.tolist() == [0, 1, 2, 3]
+    back = m.scatter_vertices(m.vertex_areas, fill=-1.0)
+    assert back.shape == (7,) and back[4:].tolist() == [-1, -1, -1]
+    m2 = dec.PolyMesh([[9, 9, 9]] + SQ[:4], [[1, 2, 3, 4]], drop_unused=True)
+    assert m2.vertex_ids.tolist() == [1, 2, 3, 4]
+    np.testing.assert_array_equal(m2.vertices, np.asarray(SQ[:4], float))
+
+
+def test_real_bad_meshes_are_refused():
+    with pytest.raises(dec.MeshError, match="shared by 3 faces"):
+        data_mesh("catmark_fan")
+    with pytest.raises(dec.MeshError, match="inconsistent orientation"):
+        data_mesh("moebius")
+
+
+def test_input_arrays_are_not_modified_and_positions_are_read_only():
+    v = np.asarray(SQ, dtype=np.float64)
+    f = np.array([[0, 1, 2, 3], [1, 4, 5, 2]])
+    v0, f0 = v.copy(), f.copy()
+    m = dec.PolyMesh(v, f)
+    dec.DEC(m).laplacian(0)
+    np.testing.assert_array_equal(v, v0)
+    np.testing.assert_array_equal(f, f0)
+    with pytest.raises(ValueError):
+        m.vertices[0, 0] = 5.0
+
+
+def test_with_vertices_keeps_topology():
+    m = P.grid(4)
+    moved = m.with_vertices(m.vertices * 2.0)
+    np.testing.assert_array_equal(moved.edges, m.edges)
+    np.testing.assert_allclose(moved.face_areas, 4 * m.face_areas)
+    with pytest.raises(dec.MeshError, match="zero area"):
+        m.with_vertices(m.vertices * [1.0, 0.0, 0.0])
+
+
+def test_euler_characteristic_of_bundled_meshes():
+    assert data_mesh("spot_control_mesh").euler_characteristic == 2
+    assert data_mesh("catmark_torus").euler_characteristic == 0
+    assert data_mesh("catmark_toroidal_tet").euler_characteristic == -4
