@@ -12,15 +12,12 @@ from .incidence import face_vertex_average
 
 
 def side_vectors(mesh, group):
-    """Per-face side data of one degree group (spec §1).
+    """Per-face side data of one degree group (spec §1), cached on the mesh.
 
     Returns (E, Bbar), both (m, n, 3): E_{f,i} = x_{i+1} - x_i and Bbar_{f,i} = b_{f,i} - c_f with
     b_{f,i} = 1/2 (x_i + x_{i+1}) the side midpoint and c_f the vertex centroid.
     """
-    x = mesh.vertices[group.verts]
-    x_next = np.roll(x, -1, axis=1)
-    c = x.mean(axis=1, keepdims=True)
-    return x_next - x, 0.5 * (x + x_next) - c
+    return mesh.side_geometry(group)
 
 
 def face_star1_blocks(mesh, group):
@@ -30,7 +27,7 @@ def face_star1_blocks(mesh, group):
     """
     e, b = side_vectors(mesh, group)
     area = mesh.face_areas[group.faces]
-    return -np.einsum("fid,fkd->fik", e, b) / area[:, None, None]
+    return np.matmul(e, b.transpose(0, 2, 1)) * (-1.0 / area)[:, None, None]
 
 
 def star0_matrix(mesh):
@@ -50,15 +47,14 @@ def _assemble_side_blocks(mesh, blocks_of_group, row_weight=None):
     """
     rows, cols, vals = [], [], []
     for g in mesh.groups:
-        blk = blocks_of_group(g) * (g.signs[:, :, None] * g.signs[:, None, :])
-        n = g.n
-        rows.append(np.repeat(g.edges, n, axis=1).ravel())
-        cols.append(np.tile(g.edges, (1, n)).ravel())
+        s = g.signs if row_weight is None else g.signs * row_weight[g.edges]
+        blk = blocks_of_group(g) * s[:, :, None] * g.signs[:, None, :]
+        e = g.edges.astype(np.int32)
+        rows.append(np.repeat(e, g.n, axis=1).ravel())
+        cols.append(np.tile(e, (1, g.n)).ravel())
         vals.append(blk.ravel())
-    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-    if row_weight is not None:
-        vals = vals * row_weight[rows]
-    return sp.csr_matrix((vals, (rows, cols)), shape=(mesh.n_edges, mesh.n_edges))
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(mesh.n_edges, mesh.n_edges))
 
 
 def star1_matrix(mesh):

@@ -35,6 +35,15 @@ class FaceGroup:
         return f"FaceGroup(n={self.n}, faces={len(self.faces)})"
 
 
+def _cross(p, q):
+    """Cross product over the last axis (faster than np.cross for large stacks)."""
+    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    out[..., 0] = p[..., 1] * q[..., 2] - p[..., 2] * q[..., 1]
+    out[..., 1] = p[..., 2] * q[..., 0] - p[..., 0] * q[..., 2]
+    out[..., 2] = p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0]
+    return out
+
+
 def _as_vertices(vertices):
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3:
@@ -156,7 +165,7 @@ class PolyMesh:
         head = self.face_vertices[self.corner_next]
         lo, hi = np.minimum(tail, head), np.maximum(tail, head)
         key = lo * nv + hi
-        order = np.argsort(key, kind="stable")
+        order = np.argsort(key)
         sk = key[order]
         start = np.ones(len(sk), dtype=bool)
         start[1:] = sk[1:] != sk[:-1]
@@ -221,9 +230,10 @@ class PolyMesh:
 
     def _check_areas(self):
         # zero area relative to the face's own size: |a_f| <= 1e-12 * sum_i |E_i|^2 (scale-free)
-        area = self.face_areas
-        sq = np.bincount(self.corner_face, weights=self._corner_edge_sqlen, minlength=self.n_faces)
-        bad = np.flatnonzero(area <= 1e-12 * sq)
+        sq = np.empty(self.n_faces)
+        for g, (e, _, _, _) in zip(self.groups, self._group_geometry):
+            sq[g.faces] = np.einsum("fid,fid->f", e, e)
+        bad = np.flatnonzero(self.face_areas <= 1e-12 * sq)
         if bad.size:
             f = int(bad[0])
             raise MeshError(f"face {f} has zero area (degenerate or collinear vertices "
@@ -288,35 +298,45 @@ class PolyMesh:
         return self.vertices[g.verts]
 
     @cached_property
-    def _corner_edge_vectors(self):
-        return self.vertices[self.face_vertices[self.corner_next]] - self.vertices[self.face_vertices]
+    def _group_geometry(self):
+        """Per degree group: (E, Bbar, c, a) = side vectors, centred side midpoints, centroids and vector
+        areas (spec §1), computed once in one batched pass per group."""
+        out = []
+        for g in self.groups:
+            x = self.vertices[g.verts]                                 # (m, n, 3)
+            c = x.mean(axis=1)                                         # c_f
+            p = x - c[:, None, :]
+            q = p[:, np.r_[1:g.n, 0], :]                               # x_{i+1} - c_f
+            a = 0.5 * _cross(p, q).sum(axis=1)                         # a_f = 1/2 sum (x_i - c) x (x_{i+1} - c)
+            out.append((q - p, 0.5 * (p + q), c, a))                   # E_f, Bbar_f = b_f - c_f
+        return out
 
-    @cached_property
-    def _corner_edge_sqlen(self):
-        e = self._corner_edge_vectors
-        return np.einsum("ij,ij->i", e, e)
+    def side_geometry(self, g):
+        """(E, Bbar) of group g, both (m, n, 3): E_{f,i} = x_{i+1} - x_i, Bbar_{f,i} = b_{f,i} - c_f (spec §1)."""
+        e, b, _, _ = self._group_geometry[self.groups.index(g)]
+        return e, b
+
+    def _per_group(self, k, width):
+        out = np.empty((self.n_faces, width))
+        for g, geo in zip(self.groups, self._group_geometry):
+            out[g.faces] = geo[k]
+        return out
 
     @cached_property
     def face_centroids(self):
         """Vertex centroid c_f = (1/n) sum_i x_{v_i} (spec §1), (nF, 3)."""
-        x = self.vertices[self.face_vertices]
-        return np.stack([np.bincount(self.corner_face, weights=x[:, k], minlength=self.n_faces)
-                         for k in range(3)], axis=1) / self.face_degree[:, None]
+        return self._per_group(2, 3)
 
     @cached_property
     def face_vector_areas(self):
         """Vector area a_f = 1/2 sum_i x_i x x_{i+1} (spec §1), computed about c_f for accuracy, (nF, 3)."""
-        c = self.face_centroids[self.corner_face]
-        p = self.vertices[self.face_vertices] - c
-        q = self.vertices[self.face_vertices[self.corner_next]] - c
-        cr = np.cross(p, q)
-        return 0.5 * np.stack([np.bincount(self.corner_face, weights=cr[:, k], minlength=self.n_faces)
-                               for k in range(3)], axis=1)
+        return self._per_group(3, 3)
 
     @cached_property
     def face_areas(self):
         """|f| = ||a_f|| (spec §1), (nF,)."""
-        return np.linalg.norm(self.face_vector_areas, axis=1)
+        a = self.face_vector_areas
+        return np.sqrt(np.einsum("fd,fd->f", a, a))
 
     @cached_property
     def face_normals(self):
@@ -353,7 +373,9 @@ class PolyMesh:
         new = PolyMesh.__new__(PolyMesh)
         for k in ("vertex_ids", "n_input_vertices", "face_offsets", "face_vertices", "face_degree",
                   "corner_face", "corner_next", "edges", "corner_edge", "corner_sign",
-                  "edge_face_count", "groups"):
+                  "edge_face_count", "groups", "boundary_edges", "boundary_vertices", "vertex_components"):
+            if k in ("boundary_edges", "boundary_vertices", "vertex_components") and k not in self.__dict__:
+                continue
             setattr(new, k, getattr(self, k))
         v = _as_vertices(vertices)
         if v.shape != self.vertices.shape:

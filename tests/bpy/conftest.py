@@ -1,0 +1,15 @@
+"""Fixtures for tests that need Blender (bpy); tests/conftest.py has already isolated it."""
+
+import pytest
+
+from addon_loader import load_addon
+
+
+@pytest.fixture(scope="session")
+def addon(repo_root):
+    """The add-on's module, enabled from this checkout for the whole session."""
+    mod = load_addon(repo_root)
+    yield mod
+    import addon_utils  # only importable once bpy is
+
+    addon_utils.disable(mod.__name__, default_set=True)
