@@ -1,0 +1,95 @@
+"""Headless demo: build the polygonal DEC on the bundled Catmull–Clark cage of Spot and report.
+
+Prints the mesh, the time to build every operator, the exact identities (spec §7.4) measured on the
+cage, and the convergence slopes of a few operators on generated meshes (spec §7.3).
+
+Run from anywhere:  .venv/bin/python tools/demo.py [path/to/mesh.obj]
+"""
+import os
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import numpy as np  # noqa: E402
+
+import dec  # noqa: E402
+from dec import validation as V  # noqa: E402
+from dec.io import read_obj  # noqa: E402
+
+DEFAULT_MESH = os.path.join(ROOT, "tests", "data", "spot_control_mesh.obj")
+
+
+def _row(name, value, note=""):
+    print(f"  {name:<44s} {value:>12.3e}  {note}")
+
+
+def identities(mesh):
+    ops = dec.DEC(mesh)
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal(mesh.n_vertices), rng.standard_normal(mesh.n_vertices)
+    beta, gamma = rng.standard_normal(mesh.n_edges), rng.standard_normal(mesh.n_edges)
+    L = ops.laplacian(0)
+    scale = abs(L).sum(axis=1).max()
+    print("Exact identities (should be ~1e-16 relative):")
+    _row("|d1 d0|_max", abs(ops.d1 @ ops.d0).max())
+    lhs = ops.d0 @ ops.wedge(a, 0, b, 0)
+    rhs = ops.wedge(ops.d0 @ a, 1, b, 0) + ops.wedge(a, 0, ops.d0 @ b, 1)
+    _row("Leibniz d(a^b) - da^b - a^db  (0,0)", np.abs(lhs - rhs).max() / np.abs(lhs).max())
+    lhs = ops.d1 @ ops.wedge(a, 0, beta, 1)
+    rhs = ops.wedge(ops.d0 @ a, 1, beta, 1) + ops.wedge(a, 0, ops.d1 @ beta, 2)
+    _row("Leibniz (0,1)", np.abs(lhs - rhs).max() / np.abs(lhs).max())
+    w = ops.wedge(beta, 1, gamma, 1)
+    _row("antisymmetry b^g + g^b", np.abs(w + ops.wedge(gamma, 1, beta, 1)).max() / np.abs(w).max())
+    one = np.ones(mesh.n_vertices)
+    _row("star2 star0 1 - 1", np.abs(ops.star2 @ (ops.star0 @ one) - 1).max())
+    _row("Delta0 1 (relative to |Delta0|)", np.abs(L @ one).max() / scale)
+    worst = max(np.abs(np.einsum("ij,fjd->fid", dec.wedge_matrix(g.n), e) + b).max()
+                for g in mesh.groups for e, b in [dec.side_vectors(mesh, g)])
+    _row("W_n E_f + Bbar_f", worst)
+    u = rng.standard_normal(mesh.n_vertices)
+    print("Documented non-identities (spec §8.1):")
+    _row("star2 star0 u - u (not an isomorphism)", np.abs(ops.star2 @ (ops.star0 @ u) - u).max())
+    S = mesh.vertex_areas[:, None] * L.toarray()
+    _row("asymmetry of A_v Delta0", np.abs(S - S.T).max() / np.abs(S).max(), "(SYM fails)")
+
+
+def convergence():
+    print("Convergence slopes L∞/L2 over N = 16, 32, 64, interior cells (spec §7.3):")
+    for fam in ("quad", "quad jit 0.2", "hexquad"):
+        study = V.convergence_study(V.PLANE_FAMILIES[fam], V.PLANE_CASES)
+        cells = "  ".join(f"{q} {study['slopes'][q][0]:.2f}/{study['slopes'][q][1]:.2f}"
+                          for q in ("⋆β1", "i_X β1", "L_X α0", "Δ0 f"))
+        print(f"  {fam:<14s} {cells}")
+
+
+def main(argv):
+    path = argv[1] if len(argv) > 1 else DEFAULT_MESH
+    t = time.perf_counter()
+    mesh = read_obj(path)
+    ops = dec.DEC(mesh)
+    for attr in ("d0", "d1", "star0", "star1", "star2"):
+        getattr(ops, attr)
+    ops.laplacian(0)
+    ops.laplacian(1)
+    ops.laplacian(2)
+    dt = time.perf_counter() - t
+    print(f"{os.path.basename(path)}: {mesh}")
+    print(f"  boundary edges {int(mesh.boundary_edges.sum())}, Euler characteristic {mesh.euler_characteristic}, "
+          f"non-planarity max {nonplanarity(mesh):.3f} x mean edge")
+    print(f"  read + all operators (d, star, Delta_0..2) in {dt * 1e3:.1f} ms")
+    identities(mesh)
+    convergence()
+    return 0
+
+
+def nonplanarity(mesh):
+    """Max over faces of the distance of the vertices to the face's mean plane (through c_f, normal n_f)."""
+    d = np.abs(np.einsum("cd,cd->c", mesh.vertices[mesh.face_vertices] - mesh.face_centroids[mesh.corner_face],
+                         mesh.face_normals[mesh.corner_face]))
+    return d.max() / mesh.mean_edge_length
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
