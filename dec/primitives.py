@@ -124,3 +124,25 @@ def uv_sphere(nu, nv, radius=1.0):
     north = np.stack([np.zeros(nu, dtype=int), vid(0, i), vid(0, i + 1)], axis=1)
     southf = np.stack([vid(nv - 2, i), np.full(nu, south), vid(nv - 2, i + 1)], axis=1)
     return PolyMesh(verts, [list(f) for f in quads] + [list(f) for f in north] + [list(f) for f in southf])
+
+
+def cube_sphere(n, radius=1.0):
+    """All-quad sphere: each cube face split into n x n quads, projected radially (6 n^2 faces,
+    6 n^2 + 2 vertices; n = 128 gives the 98,306-vertex sphere of Blender's subdivided cube)."""
+    k = np.arange(n + 1) * 2 - n                                   # integer lattice, exact dedup
+    a, b = np.meshgrid(k, k, indexing="ij")
+    a, b = a.ravel(), b.ravel()
+    full = np.full_like(a, n)
+    # (axis order, sign) per cube face, chosen so that (a, b) -> outward normal is counter-clockwise
+    sides = [np.stack(s, axis=1) for s in (
+        (full, a, b), (-full, b, a), (b, full, a), (a, -full, b), (a, b, full), (b, a, -full))]
+    pts = np.concatenate(sides)
+    uniq, inv = np.unique(pts, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    q = (i * (n + 1) + j).ravel()
+    local = np.stack([q, q + n + 1, q + n + 2, q + 1], axis=1)
+    faces = np.concatenate([inv[local + s * (n + 1) ** 2] for s in range(6)])
+    v = uniq.astype(np.float64)
+    v *= radius / np.linalg.norm(v, axis=1, keepdims=True)
+    return PolyMesh(v, faces)

@@ -1,0 +1,13 @@
+"""The registry of 0-form Laplacians: one place that names every discrete Laplacian the add-on offers.
+
+    L, M = LAPLACIANS[name](mesh, **params)
+
+L is the V x V sparse Laplacian with one sign convention for all entries, Delta ~ -nabla^2 (positive
+semi-definite for the symmetric ones, L = M^-1 S with S the stiffness), M the sparse diagonal vertex
+mass. Each entry also carries ``description`` (its trade-off, one line, shown in the UI),
+``symmetric`` (M L is symmetric, so solvers may use it) and ``params`` (defaults).
+"""
+from .base import Laplacian, register, LAPLACIANS  # noqa: F401
+from . import pv, aw11  # noqa: F401  (modules register their entries on import)
+
+__all__ = ["LAPLACIANS", "Laplacian", "register"]

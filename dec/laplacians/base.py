@@ -1,0 +1,67 @@
+"""Registry plumbing and the per-face assembly shared by the Laplacian families."""
+import numpy as np
+import scipy.sparse as sp
+
+LAPLACIANS = {}
+
+
+class Laplacian:
+    """A registry entry: ``entry(mesh, **params) -> (L, M)``."""
+
+    def __init__(self, name, build, description, symmetric, params=None, label=None):
+        self.name, self._build, self.description = name, build, description
+        self.symmetric, self.params = symmetric, dict(params or {})
+        self.label = label or name
+
+    def __call__(self, mesh, **params):
+        unknown = set(params) - set(self.params)
+        if unknown:
+            raise TypeError(f"Laplacian {self.name!r} takes {sorted(self.params) or 'no parameters'}, "
+                            f"not {sorted(unknown)}")
+        return self._build(mesh, **{**self.params, **params})
+
+    def __repr__(self):
+        return f"<Laplacian {self.name}: {self.description}>"
+
+
+def register(name, *, description, symmetric, params=None, label=None):
+    """Decorator adding a builder ``f(mesh, **params) -> (L, M)`` to LAPLACIANS under ``name``."""
+    def deco(build):
+        LAPLACIANS[name] = Laplacian(name, build, description, symmetric, params, label)
+        return build
+    return deco
+
+
+def lumped_mass(mesh):
+    """M0 = diag(A_v), A_v = sum_{f ∋ v} |f| / n_f (spec §1, §9)."""
+    return sp.diags(mesh.vertex_areas).tocsr()
+
+
+def assemble_vertex_blocks(mesh, blocks_of_group):
+    """S = sum_f Q_f^T B_f Q_f for per-face (n x n) blocks on the face's vertices (Q_f the selection)."""
+    rows, cols, vals = [], [], []
+    for g in mesh.groups:
+        v = g.verts.astype(np.int32)
+        rows.append(np.repeat(v, g.n, axis=1).ravel())
+        cols.append(np.tile(v, (1, g.n)).ravel())
+        vals.append(blocks_of_group(g).ravel())
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(mesh.n_vertices, mesh.n_vertices))
+
+
+def coboundary(n):
+    """D_n, (D u)_i = u_{i+1} - u_i: the face-local d0 (spec §9)."""
+    return np.roll(np.eye(n), 1, axis=1) - np.eye(n)
+
+
+def stiffness_from_inner_product(mesh, inner_of_group):
+    """S = sum_f D_f^T M_f D_f for per-face 1-form inner products M_f on side values (spec §9.1)."""
+    def blocks(g):
+        D = coboundary(g.n)
+        return D.T @ inner_of_group(g) @ D
+    return assemble_vertex_blocks(mesh, blocks)
+
+
+def mass_inverse_times(mesh, S):
+    """L = M0^-1 S with the lumped mass."""
+    return (sp.diags(1.0 / mesh.vertex_areas) @ S).tocsr()

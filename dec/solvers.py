@@ -1,0 +1,81 @@
+"""The one place that chooses and runs sparse linear solvers.
+
+Measured on a 98k-vertex noisy quad sphere, one backward-Euler system (I + dt L) with 3 right-hand
+sides (benchmarks/solvers.py; 2-core machine):
+
+| system | SuperLU COLAMD | SuperLU MMD(A^T+A) | BiCGSTAB + Jacobi | GMRES(50) + Jacobi |
+|---|---|---|---|---|
+| PV, dt = 0.5 h^2  | 13.8 s | 5.1 s | 0.10 s | 0.22 s |
+| PV, dt = 10 h^2   | 13.2 s | 4.0 s | 0.47 s | 1.5 s |
+| AW11, dt = 0.5 h^2 | 2.2 s | 0.84 s | 0.22 s | 0.98 s |
+
+So: symmetric positive definite systems use conjugate gradients, others BiCGSTAB, both with a Jacobi
+preconditioner and a relative residual tolerance; SuperLU (MMD on A^T + A) is the fallback when the
+Krylov method does not converge, for systems small enough to factor.
+"""
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+DEFAULT_RTOL = 1e-10
+MAX_DIRECT_ROWS = 400_000      # above this SuperLU fill-in makes a factorisation too slow or too big
+
+
+class SolverError(RuntimeError):
+    """A linear solve failed (singular system, no convergence, non-finite result)."""
+
+
+def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, maxiter=None, x0=None):
+    """Solve A X = B for a sparse square A and B of shape (n,) or (n, k); returns X like B.
+
+    ``spd``: A is symmetric positive definite (CG); otherwise BiCGSTAB. Both Jacobi-preconditioned,
+    stopping at ||A x - b|| <= rtol ||b||; on non-convergence falls back to SuperLU where feasible.
+    Raises SolverError when no method produces a finite solution within tolerance.
+    """
+    A = sp.csr_matrix(A)
+    B = np.asarray(B, dtype=np.float64)
+    cols = B.reshape(len(B), -1)
+    X0 = None if x0 is None else np.asarray(x0, dtype=np.float64).reshape(cols.shape)
+    if not (np.isfinite(A.data).all() and np.isfinite(cols).all()):
+        raise SolverError("the linear system has non-finite entries")
+    diag = A.diagonal()
+    if np.any(diag == 0):
+        raise SolverError(f"the system matrix has {int(np.sum(diag == 0))} zero diagonal entries")
+    jacobi = sla.LinearOperator(A.shape, matvec=lambda x: x / diag, dtype=np.float64)
+    method = sla.cg if spd else sla.bicgstab
+    maxiter = maxiter or max(1000, 10 * int(np.sqrt(A.shape[0])))
+    out = np.empty_like(cols)
+    failed = []
+    for k in range(cols.shape[1]):
+        b = cols[:, k]
+        if not b.any():
+            out[:, k] = 0.0
+            continue
+        x, info = method(A, b, x0=None if X0 is None else X0[:, k], rtol=rtol, atol=0.0,
+                         maxiter=maxiter, M=jacobi)
+        if info != 0 or not np.isfinite(x).all() or _residual(A, x, b) > 10 * rtol:
+            failed.append(k)
+        out[:, k] = x
+    if failed:
+        out[:, failed] = _direct(A, cols[:, failed], rtol)
+    return out.reshape(B.shape)
+
+
+def _residual(A, x, b):
+    return float(np.linalg.norm(A @ x - b) / np.linalg.norm(b))
+
+
+def _direct(A, cols, rtol):
+    n = A.shape[0]
+    if n > MAX_DIRECT_ROWS:
+        raise SolverError(f"the iterative solver did not converge on a {n}-row system "
+                          f"(try a smaller time step)")
+    try:
+        lu = sla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A")
+        x = lu.solve(cols)
+    except RuntimeError as exc:                   # SuperLU: "Factor is exactly singular"
+        raise SolverError(f"the system is singular: {exc}") from exc
+    res = max(_residual(A, x[:, k], cols[:, k]) for k in range(cols.shape[1]))
+    if not np.isfinite(x).all() or res > 1e3 * rtol:
+        raise SolverError(f"the system is singular or ill-conditioned (relative residual {res:.1e})")
+    return x
