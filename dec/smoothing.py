@@ -15,7 +15,7 @@ from .solvers import SolverError, solve
 
 #: The smoothing default, chosen by measurement (docs/laplacians.md): the Laplacian with the largest
 #: roughness drop on noisy quad meshes among those that keep linear precision.
-DEFAULT_LAPLACIAN = "aw11"
+DEFAULT_LAPLACIAN = "pv_stable"
 
 
 class SmoothingError(RuntimeError):

@@ -8,6 +8,6 @@ mass. Each entry also carries ``description`` (its trade-off, one line, shown in
 ``symmetric`` (M L is symmetric, so solvers may use it) and ``params`` (defaults).
 """
 from .base import Laplacian, register, LAPLACIANS  # noqa: F401
-from . import pv, aw11  # noqa: F401  (modules register their entries on import)
+from . import pv, pv_stable, aw11  # noqa: F401  (modules register their entries on import)
 
 __all__ = ["LAPLACIANS", "Laplacian", "register"]
