@@ -8,6 +8,7 @@ star1: E -> E, per face K_f = -(1/|f|) E_f Bbar_f^T on side values, averaged ove
 import numpy as np
 import scipy.sparse as sp
 
+from .assembly import COOBuffer, chunks
 from .incidence import face_vertex_average
 
 
@@ -20,14 +21,15 @@ def side_vectors(mesh, group):
     return mesh.side_geometry(group)
 
 
-def face_star1_blocks(mesh, group):
+def face_star1_blocks(mesh, group, sl=slice(None)):
     """K_f = -(1/|f|) E_f Bbar_f^T, (m, n, n): the per-face 1-form star on side values (spec §3.3).
 
-    Equal to (1/|f|) E_f E_f^T W_n^T by the identity W_n E_f = -Bbar_f (spec §2).
+    Equal to (1/|f|) E_f E_f^T W_n^T by the identity W_n E_f = -Bbar_f (spec §2). ``sl`` selects a
+    chunk of the group's faces.
     """
     e, b = side_vectors(mesh, group)
-    area = mesh.face_areas[group.faces]
-    return np.matmul(e, b.transpose(0, 2, 1)) * (-1.0 / area)[:, None, None]
+    area = mesh.face_areas[group.faces[sl]]
+    return np.matmul(e[sl], b[sl].transpose(0, 2, 1)) * (-1.0 / area)[:, None, None]
 
 
 def star0_matrix(mesh):
@@ -44,22 +46,20 @@ def _assemble_side_blocks(mesh, blocks_of_group, row_weight=None):
     """Sum_f P_f^T B_f P_f over faces for per-face (n x n) blocks on side values, as an E x E matrix.
 
     P_f is the signed n x E selection alpha_f = P_f alpha; rows may be weighted per edge.
+    ``blocks_of_group(g, sl)`` gives the blocks of a chunk of faces of group g.
     """
-    rows, cols, vals = [], [], []
+    buf = COOBuffer(sum(len(g.faces) * g.n * g.n for g in mesh.groups), (mesh.n_edges, mesh.n_edges))
     for g in mesh.groups:
-        s = g.signs if row_weight is None else g.signs * row_weight[g.edges]
-        blk = blocks_of_group(g) * s[:, :, None] * g.signs[:, None, :]
-        e = g.edges.astype(np.int32)
-        rows.append(np.repeat(e, g.n, axis=1).ravel())
-        cols.append(np.tile(e, (1, g.n)).ravel())
-        vals.append(blk.ravel())
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(mesh.n_edges, mesh.n_edges))
+        for sl in chunks(len(g.faces)):
+            e, sg = g.edges[sl], g.signs[sl]
+            s = sg if row_weight is None else sg * row_weight[e]
+            buf.add(e[:, :, None], e[:, None, :], blocks_of_group(g, sl) * s[:, :, None] * sg[:, None, :])
+    return buf.tocsr()
 
 
 def star1_matrix(mesh):
     """S1 = sum_f diag(1/m) P_f^T K_f P_f, E x E (spec §3.3): the average of the adjacent faces' stars."""
-    return _assemble_side_blocks(mesh, lambda g: face_star1_blocks(mesh, g),
+    return _assemble_side_blocks(mesh, lambda g, sl: face_star1_blocks(mesh, g, sl),
                                  row_weight=1.0 / mesh.edge_face_count)
 
 
@@ -74,8 +74,8 @@ def inner_product_matrix(mesh, k):
     if k == 2:
         return sp.diags(1.0 / mesh.face_areas).tocsr()
     if k == 1:
-        def blocks(g):
-            _, b = side_vectors(mesh, g)
-            return np.einsum("fid,fkd->fik", b, b) / mesh.face_areas[g.faces][:, None, None]
+        def blocks(g, sl):
+            b = side_vectors(mesh, g)[1][sl]
+            return np.matmul(b, b.transpose(0, 2, 1)) / mesh.face_areas[g.faces[sl]][:, None, None]
         return _assemble_side_blocks(mesh, blocks)
     raise ValueError(f"inner products exist for k = 0, 1, 2, not {k}")

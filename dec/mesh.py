@@ -12,6 +12,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .assembly import chunks
+
 
 class MeshError(ValueError):
     """Invalid mesh input; the message names the offending vertex, edge or face."""
@@ -41,6 +43,15 @@ def _cross(p, q):
     out[..., 0] = p[..., 1] * q[..., 2] - p[..., 2] * q[..., 1]
     out[..., 1] = p[..., 2] * q[..., 0] - p[..., 0] * q[..., 2]
     out[..., 2] = p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0]
+    return out
+
+
+def cyclic_shift(a, k=1):
+    """a[:, (i + k) mod n] for a stack (m, n, ...) by slicing (much faster than fancy indexing)."""
+    k %= a.shape[1]
+    out = np.empty_like(a)
+    out[:, :a.shape[1] - k] = a[:, k:]
+    out[:, a.shape[1] - k:] = a[:, :k]
     return out
 
 
@@ -198,6 +209,12 @@ class PolyMesh:
         self.corner_edge = corner_edge
         self.corner_sign = sign
         self.edge_face_count = count
+        # the other corner on the same edge (-1 on the boundary): corners of an edge are adjacent in `order`
+        twin = np.full(len(key), -1, dtype=np.int64)
+        pair = np.flatnonzero(start)[count == 2]
+        twin[order[pair]] = order[pair + 1]
+        twin[order[pair + 1]] = order[pair]
+        self.corner_twin = twin
 
     def _raise_if_duplicated(self, faces):
         """Name a duplicated face among the faces around an offending edge (error path only)."""
@@ -300,15 +317,22 @@ class PolyMesh:
     @cached_property
     def _group_geometry(self):
         """Per degree group: (E, Bbar, c, a) = side vectors, centred side midpoints, centroids and vector
-        areas (spec §1), computed once in one batched pass per group."""
+        areas (spec §1), computed once, in chunks of faces to keep temporaries small."""
         out = []
         for g in self.groups:
-            x = self.vertices[g.verts]                                 # (m, n, 3)
-            c = x.mean(axis=1)                                         # c_f
-            p = x - c[:, None, :]
-            q = p[:, np.r_[1:g.n, 0], :]                               # x_{i+1} - c_f
-            a = 0.5 * _cross(p, q).sum(axis=1)                         # a_f = 1/2 sum (x_i - c) x (x_{i+1} - c)
-            out.append((q - p, 0.5 * (p + q), c, a))                   # E_f, Bbar_f = b_f - c_f
+            m, n = len(g.faces), g.n
+            E, B = np.empty((m, n, 3)), np.empty((m, n, 3))
+            c, a = np.empty((m, 3)), np.empty((m, 3))
+            for sl in chunks(m):
+                x = self.vertices[g.verts[sl]]                         # (k, n, 3)
+                c[sl] = x.mean(axis=1)                                 # c_f
+                p = x - c[sl, None, :]
+                q = cyclic_shift(p)                                    # x_{i+1} - c_f
+                a[sl] = 0.5 * _cross(p, q).sum(axis=1)                 # a_f = 1/2 sum (x_i - c) x (x_{i+1} - c)
+                np.subtract(q, p, out=E[sl])                           # E_f
+                np.add(p, q, out=B[sl])
+                B[sl] *= 0.5                                           # Bbar_f = b_f - c_f
+            out.append((E, B, c, a))
         return out
 
     def side_geometry(self, g):
@@ -373,7 +397,7 @@ class PolyMesh:
         new = PolyMesh.__new__(PolyMesh)
         for k in ("vertex_ids", "n_input_vertices", "face_offsets", "face_vertices", "face_degree",
                   "corner_face", "corner_next", "edges", "corner_edge", "corner_sign",
-                  "edge_face_count", "groups", "boundary_edges", "boundary_vertices", "vertex_components"):
+                  "edge_face_count", "corner_twin", "groups", "boundary_edges", "boundary_vertices", "vertex_components"):
             if k in ("boundary_edges", "boundary_vertices", "vertex_components") and k not in self.__dict__:
                 continue
             setattr(new, k, getattr(self, k))

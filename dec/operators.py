@@ -18,6 +18,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import forms, hodge, incidence, wedge as _wedge
+from .assembly import COOBuffer, chunks
+from .mesh import cyclic_shift
 
 
 class DEC:
@@ -146,7 +148,37 @@ class DEC:
         return self._cached("lap2", lambda: (self.d1 @ self.codifferential(2)).tocsr())
 
     def _laplacian0(self):
-        return (self.codifferential(1) @ self.d0).tocsr()
+        """Delta_0 = -S2 Z with Z = d1 S1 d0 (F x V) assembled per face, without forming S1.
+
+        With C_f = K_f D_f, C_f[j, k] = <E_j, x_{k+1} - x_{k-1}> / (2|f|) (the star of the face-local
+        gradient), consistent orientation gives Z[f] = sum_{sides h of f} r_h - r_twin(h), where
+        r_h = (1/m_e) C_f[i, :] on the vertices of f for side h = (f, i) (spec §3.3, §5).
+        Each face f writes one (n + 1) x n block of -Z: row f gets -sum_h r_h, the face across side i
+        gets +r_h (boundary sides write zeros into row f instead, keeping the blocks rectangular).
+        """
+        m = self.mesh
+        w = 1.0 / m.edge_face_count
+        buf = COOBuffer(sum(len(g.faces) * (g.n + 1) * g.n for g in m.groups), (m.n_faces, m.n_vertices))
+        for g in m.groups:
+            n = g.n
+            e, _ = m.side_geometry(g)
+            for sl in chunks(len(g.faces)):
+                faces, verts = g.faces[sl], g.verts[sl]
+                x = m.vertices[verts]
+                dx = cyclic_shift(x, 1) - cyclic_shift(x, -1)                          # x_{k+1} - x_{k-1}
+                twin = m.corner_twin[g.corners[sl]]
+                inner = twin >= 0
+                blk = np.empty((len(faces), n + 1, n))
+                r = blk[:, 1:, :]                                                      # r_h, h = (f, i)
+                np.matmul(e[sl], dx.transpose(0, 2, 1), out=r)
+                r *= ((0.5 / m.face_areas[faces])[:, None] * w[g.edges[sl]])[:, :, None]   # 1/(2|f| m_e)
+                blk[:, 0, :] = -r.sum(axis=1)
+                r *= inner[:, :, None]
+                rows = np.empty((len(faces), n + 1), dtype=np.int32)
+                rows[:, 0] = faces
+                rows[:, 1:] = np.where(inner, m.corner_face[np.maximum(twin, 0)], faces[:, None])
+                buf.add(rows[:, :, None], verts[:, None, :], blk)
+        return (self.star2 @ buf.tocsr()).tocsr()
 
     def _cached(self, key, build):
         if key not in self._cache:

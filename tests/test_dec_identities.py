@@ -306,3 +306,11 @@ def test_areas_and_normals():
     s = P.uv_sphere(16, 8)
     out = np.einsum("fd,fd->f", s.face_normals, s.face_centroids)
     assert (out > 0).all()                                       # outward
+
+
+def test_direct_laplacian_assembly_equals_operator_product(mesh):
+    # Delta_0 is assembled per face without S1; it must equal delta_1 d0 = -S2 d1 S1 d0 (spec §5)
+    ops = dec.DEC(mesh)
+    product = -(ops.star2 @ (ops.d1 @ (ops.star1 @ ops.d0)))
+    tol = 1e-13 * _scale(ops.star2) * _scale(ops.d1) * _scale(ops.star1) * _scale(ops.d0)
+    assert abs(ops.laplacian(0) - product).max() <= tol

@@ -5,13 +5,13 @@ from .base import lumped_mass, mass_inverse_times, register, stiffness_from_inne
 from .polygon import kernel_projector, projected_side_vectors
 
 
-def aw11_inner_product(mesh, g, lam):
-    """M_f = (1/|f|) Bbar_f Bbar_f^T + lam C_f C_f^T (spec §9.1)."""
-    _, b = mesh.side_geometry(g)
-    area = mesh.face_areas[g.faces][:, None, None]
+def aw11_inner_product(mesh, g, lam, sl=slice(None)):
+    """M_f = (1/|f|) Bbar_f Bbar_f^T + lam C_f C_f^T (spec §9.1), for a chunk ``sl`` of group g."""
+    b = mesh.side_geometry(g)[1][sl]
+    area = mesh.face_areas[g.faces[sl]][:, None, None]
     m = np.matmul(b, b.transpose(0, 2, 1)) / area
     if lam:
-        m = m + lam * kernel_projector(projected_side_vectors(mesh, g))
+        m = m + lam * kernel_projector(projected_side_vectors(mesh, g, sl), mesh.face_normals[g.faces[sl]])
     return m
 
 
@@ -20,5 +20,5 @@ def aw11_inner_product(mesh, g, lam):
                       "no spurious kernel for λ > 0; not accurate on jittered meshes")
 def aw11_laplacian(mesh, lam=1.0):
     """(M0^-1 S, M0), S = sum_f D_f^T M_f D_f (spec §9.1); cotan on triangles for any λ."""
-    S = stiffness_from_inner_product(mesh, lambda g: aw11_inner_product(mesh, g, lam))
+    S = stiffness_from_inner_product(mesh, lambda g, sl: aw11_inner_product(mesh, g, lam, sl))
     return mass_inverse_times(mesh, S), lumped_mass(mesh)

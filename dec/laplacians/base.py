@@ -2,6 +2,8 @@
 import numpy as np
 import scipy.sparse as sp
 
+from ..assembly import COOBuffer, chunks
+
 LAPLACIANS = {}
 
 
@@ -38,15 +40,14 @@ def lumped_mass(mesh):
 
 
 def assemble_vertex_blocks(mesh, blocks_of_group):
-    """S = sum_f Q_f^T B_f Q_f for per-face (n x n) blocks on the face's vertices (Q_f the selection)."""
-    rows, cols, vals = [], [], []
+    """S = sum_f Q_f^T B_f Q_f for per-face (n x n) blocks on the face's vertices (Q_f the selection);
+    ``blocks_of_group(g, sl)`` gives the blocks of a chunk of faces of group g."""
+    buf = COOBuffer(sum(len(g.faces) * g.n * g.n for g in mesh.groups), (mesh.n_vertices, mesh.n_vertices))
     for g in mesh.groups:
-        v = g.verts.astype(np.int32)
-        rows.append(np.repeat(v, g.n, axis=1).ravel())
-        cols.append(np.tile(v, (1, g.n)).ravel())
-        vals.append(blocks_of_group(g).ravel())
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(mesh.n_vertices, mesh.n_vertices))
+        for sl in chunks(len(g.faces)):
+            v = g.verts[sl]
+            buf.add(v[:, :, None], v[:, None, :], blocks_of_group(g, sl))
+    return buf.tocsr()
 
 
 def coboundary(n):
@@ -56,9 +57,9 @@ def coboundary(n):
 
 def stiffness_from_inner_product(mesh, inner_of_group):
     """S = sum_f D_f^T M_f D_f for per-face 1-form inner products M_f on side values (spec §9.1)."""
-    def blocks(g):
+    def blocks(g, sl):
         D = coboundary(g.n)
-        return D.T @ inner_of_group(g) @ D
+        return np.matmul(np.matmul(D.T[None], inner_of_group(g, sl)), D[None])
     return assemble_vertex_blocks(mesh, blocks)
 
 
