@@ -2,10 +2,14 @@
 
 import bpy
 
-classes = ()
+from . import smooth
+
+classes = (smooth.MESH_OT_dec_smooth,)
 
 
 def register():
+    # Rebuilt now rather than at import, so the Laplacian menu lists dec.LAPLACIANS as it is.
+    smooth.define_smoothing_properties(smooth.MESH_OT_dec_smooth)
     for cls in classes:
         bpy.utils.register_class(cls)
 

@@ -1,0 +1,278 @@
+"""Blender mesh I/O as flat numpy arrays: the one module of the add-on that touches mesh data.
+
+Everything goes through ``foreach_get`` / ``foreach_set`` on the attribute API, which copies whole
+arrays (blender_notes §3: ``attributes["position"]`` is ~25x faster to read and ~130x faster to
+write than ``vertices.foreach_get/set("co")``; ``.corner_vert`` ~100x faster than ``loops``).
+Buffers are allocated with the exact dtype Blender stores (float32, int32, bool) so the copy is a
+memcpy; the math core then gets float64 / int64 copies.
+
+The only per-element Python loop is :func:`read_vertex_group_weights`: vertex-group weights are
+not an attribute (they live in the deform-vertex layer), and neither ``foreach_get`` nor the
+attribute API can reach them (see that function).
+
+Mesh data must be in Object Mode: in Edit Mode the mesh lives in a BMesh, ``attributes`` has no
+"position", and writes to the mesh are thrown away when Edit Mode is left (blender_notes §2).
+
+Shape keys: when a mesh has shape keys, the evaluated mesh is the mix of the key blocks and the
+mesh positions only mirror the reference ("Basis") key, so writing positions alone would change
+nothing visible. :func:`read_target_positions` / :func:`write_target_positions` therefore work
+on the ACTIVE shape key, following the rules Blender applies when Edit Mode is left
+(``BM_mesh_bm_to_me``): keys relative to the edited key keep their offset from it, and the mesh
+positions are updated only when the edited key is the reference key.
+"""
+
+import numpy as np
+
+# ---------------------------------------------------------------------------------------- reading
+
+
+def read_positions(me):
+    """(nV, 3) float64 vertex positions of the mesh (its own data, not the modifier result)."""
+    n = len(me.vertices)
+    flat = np.empty(3 * n, dtype=np.float32)
+    if n:
+        me.attributes["position"].data.foreach_get("vector", flat)
+    return flat.reshape(n, 3).astype(np.float64)
+
+
+def read_faces(me):
+    """(face_offsets, corner_verts): face f uses ``corner_verts[face_offsets[f]:face_offsets[f+1]]``.
+
+    ``face_offsets`` is Blender's ``loop_start`` (nF entries, no closing total), int32.
+    """
+    offsets = np.empty(len(me.polygons), dtype=np.int32)
+    me.polygons.foreach_get("loop_start", offsets)
+    return offsets, _read_int_attribute(me, ".corner_vert", len(me.loops))
+
+
+def read_edges(me):
+    """(nE, 2) int32 vertex pairs of every edge (loose edges included)."""
+    return _read_int_attribute(me, ".edge_verts", 2 * len(me.edges)).reshape(-1, 2)
+
+
+def has_boundary(me):
+    """True when some edge is used by exactly one face (an open mesh); loose edges don't count."""
+    corner_edges = _read_int_attribute(me, ".corner_edge", len(me.loops))
+    return bool((np.bincount(corner_edges, minlength=len(me.edges)) == 1).any())
+
+
+def read_vertex_selection(me):
+    """(nV,) bool Edit-Mode vertex selection, as stored on the mesh (current after leaving Edit Mode).
+
+    Blender 5.0 removes the ``.select_vert`` attribute when nothing is selected, so a missing
+    attribute means "no vertex selected".
+    """
+    n = len(me.vertices)
+    selected = np.zeros(n, dtype=bool)
+    attribute = me.attributes.get(".select_vert")
+    if attribute is not None and n:
+        attribute.data.foreach_get("value", selected)
+    return selected
+
+
+def read_vertex_group_weights(ob, group_name):
+    """(nV,) float64 weight of every vertex in the vertex group ``group_name`` (0 for non-members).
+
+    There is no array access to vertex-group weights: they are not an attribute (``attributes``
+    does not list them), ``vertices.foreach_get("groups")`` is refused ("Only boolean, int, float,
+    and enum properties supported"), ``VertexGroup`` only has the per-vertex ``weight(i)`` (which
+    raises for non-members), and BMesh's deform layer is per-vertex too. The vectorised detour,
+    a temporary geometry-nodes modifier that stores the group as an attribute and evaluating the
+    depsgraph, would edit the user's modifier stack and evaluate every modifier before it. So
+    this is the add-on's one per-vertex loop, run only when a pin group is set: 50-75 ms on a
+    98,306-vertex mesh (measured headless, benchmarks/smooth_operator_speed.py), small next to
+    one smoothing iteration there (~1 s).
+    Returns None when the object has no such group.
+    """
+    group = ob.vertex_groups.get(group_name)
+    if group is None:
+        return None
+    weights = np.zeros(len(ob.data.vertices))
+    index = group.index
+    for v in ob.data.vertices:
+        for membership in v.groups:
+            if membership.group == index:
+                weights[v.index] = membership.weight
+                break
+    return weights
+
+
+def active_shape_key(ob):
+    """The shape key whose positions the add-on reads and writes, or None when the mesh has none."""
+    if ob.data.shape_keys is None or not ob.data.shape_keys.key_blocks:
+        return None
+    return ob.active_shape_key
+
+
+def read_shape_key(key_block):
+    """(nV, 3) float64 positions stored in one shape key."""
+    n = len(key_block.points)
+    flat = np.empty(3 * n, dtype=np.float32)
+    key_block.points.foreach_get("co", flat)      # ~30x faster than key_block.data (notes §6.4)
+    return flat.reshape(n, 3).astype(np.float64)
+
+
+def read_target_positions(ob):
+    """The positions a smoothing tool should work on: the active shape key's when the mesh has
+    shape keys (that is what the user sees and edits), the mesh positions otherwise."""
+    key_block = active_shape_key(ob)
+    return read_positions(ob.data) if key_block is None else read_shape_key(key_block)
+
+
+# ---------------------------------------------------------------------------------------- writing
+
+
+def write_positions(me, positions):
+    """Set the mesh vertex positions from an (nV, 3) array (stored as float32)."""
+    flat = np.ascontiguousarray(positions, dtype=np.float32).ravel()
+    if flat.size:
+        me.attributes["position"].data.foreach_set("vector", flat)
+    me.update()
+
+
+def write_shape_key(key_block, positions):
+    flat = np.ascontiguousarray(positions, dtype=np.float32).ravel()
+    key_block.points.foreach_set("co", flat)
+
+
+def write_target_positions(ob, positions):
+    """Write positions to where :func:`read_target_positions` read them from.
+
+    With shape keys, the active key gets ``positions``; keys relative to it get the same
+    displacement so their offsets (the shapes they encode) survive; the mesh positions follow
+    only when the active key is the reference key, as Blender does when leaving Edit Mode.
+    """
+    me = ob.data
+    key_block = active_shape_key(ob)
+    if key_block is None:
+        write_positions(me, positions)
+        return
+    key = me.shape_keys
+    dependents = [other for other in key.key_blocks
+                  if key.use_relative and other != key_block and other.relative_key == key_block]
+    if dependents:
+        # Both sides as stored (float32), so an unmoved vertex gets exactly zero displacement.
+        displacement = (np.asarray(positions, dtype=np.float32).astype(np.float64)
+                        - read_shape_key(key_block))
+        for other in dependents:
+            write_shape_key(other, read_shape_key(other) + displacement)
+    write_shape_key(key_block, positions)
+    if key_block == key.reference_key:
+        write_positions(me, positions)
+    me.update()
+
+
+def add_shape_key(ob, name, positions):
+    """Store ``positions`` as a new shape key and return it; the mesh positions stay as they are.
+
+    * A mesh without shape keys first gets a "Basis" key from its current positions.
+    * The new key is relative to the key that was active (the one the positions were derived
+      from, see :func:`read_target_positions`), so its slider blends between that shape (0) and
+      ``positions`` (1), also when the active key is not the basis.
+    * Its value is 1.0 (Blender 5.0's default for new keys; set explicitly so 4.x agrees) and it
+      becomes the active key, as ``object.shape_key_add`` does: the result is visible at once.
+    """
+    source = active_shape_key(ob)
+    if source is None:
+        source = ob.shape_key_add(name="Basis", from_mix=False)
+    key_block = ob.shape_key_add(name=name, from_mix=False)
+    write_shape_key(key_block, positions)
+    key_block.relative_key = source
+    key_block.value = 1.0
+    ob.active_shape_key_index = list(ob.data.shape_keys.key_blocks).index(key_block)
+    ob.data.update()
+    return key_block
+
+
+# ---------------------------------------------------------------------------------------- snapshot
+
+
+def mesh_snapshot(ob):
+    """Everything about an object's mesh that a tool could change, as plain Python / numpy values.
+
+    Keys: ``"attributes"`` {name: (domain, data_type, array)} for every attribute, internal
+    (dotted) ones included, so topology (``.corner_vert``, ``.edge_verts``), selection, UV maps and
+    user attributes are all covered; ``"face_offsets"``; ``"uv_maps"`` (names);
+    ``"shape_keys"`` {name: (relative key, value, mute, positions)}; ``"active_shape_key"``;
+    ``"vertex_groups"`` {name: weights}; ``"counts"``; ``"materials"``.
+    Used by tests to assert that nothing but the intended data changed (:func:`snapshot_diff`).
+    """
+    me = ob.data
+    snap = {
+        "counts": (len(me.vertices), len(me.edges), len(me.polygons), len(me.loops)),
+        "face_offsets": read_faces(me)[0],
+        "attributes": {a.name: (a.domain, a.data_type, _attribute_array(a)) for a in me.attributes},
+        "uv_maps": [uv.name for uv in me.uv_layers],
+        "materials": [m.name if m else None for m in me.materials],
+        "vertex_groups": {g.name: read_vertex_group_weights(ob, g.name) for g in ob.vertex_groups},
+        "shape_keys": {},
+        "active_shape_key": None,
+    }
+    if me.shape_keys is not None:
+        snap["shape_keys"] = {kb.name: (kb.relative_key.name, kb.value, kb.mute, read_shape_key(kb))
+                              for kb in me.shape_keys.key_blocks}
+        snap["active_shape_key"] = ob.active_shape_key.name if ob.active_shape_key else None
+    return snap
+
+
+def snapshot_diff(before, after, ignore_attributes=(), ignore_shape_keys=(), ignore_new_shape_keys=False):
+    """Human-readable list of what differs between two :func:`mesh_snapshot` results (exact compare)."""
+    diffs = []
+
+    def differ(a, b):
+        if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+            return not (np.shape(a) == np.shape(b) and np.array_equal(a, b))
+        if isinstance(a, tuple) and isinstance(b, tuple) and len(a) == len(b):
+            return any(differ(x, y) for x, y in zip(a, b))
+        if isinstance(a, dict) and isinstance(b, dict):
+            return a.keys() != b.keys() or any(differ(a[k], b[k]) for k in a)
+        return a != b
+
+    for field in ("counts", "face_offsets", "uv_maps", "materials", "vertex_groups"):
+        if differ(before[field], after[field]):
+            diffs.append(field)
+    for name in sorted(set(before["attributes"]) | set(after["attributes"])):
+        if name in ignore_attributes:
+            continue
+        if differ(before["attributes"].get(name), after["attributes"].get(name)):
+            diffs.append(f"attribute {name!r}")
+    keys_after = dict(after["shape_keys"])
+    if ignore_new_shape_keys:
+        keys_after = {k: v for k, v in keys_after.items() if k in before["shape_keys"]}
+    for name in sorted(set(before["shape_keys"]) | set(keys_after)):
+        if name in ignore_shape_keys:
+            continue
+        if differ(before["shape_keys"].get(name), keys_after.get(name)):
+            diffs.append(f"shape key {name!r}")
+    if not ignore_new_shape_keys and before["active_shape_key"] != after["active_shape_key"]:
+        diffs.append("active shape key")
+    return diffs
+
+
+# ---------------------------------------------------------------------------------------- helpers
+
+
+def _read_int_attribute(me, name, size):
+    values = np.empty(size, dtype=np.int32)
+    if size:
+        me.attributes[name].data.foreach_get("value", values)
+    return values
+
+
+_DTYPES = {"FLOAT": np.float32, "INT": np.int32, "BOOLEAN": bool}
+
+
+def _attribute_array(attribute):
+    """All values of one attribute as a flat array (strings as an object array), whatever its type."""
+    # The value property is the element type's first one after rna_type ("value", "vector" or
+    # "color"; colours also have "color_srgb", a conversion of the same data).
+    element = type(attribute).bl_rna.properties["data"].fixed_type
+    prop = next(p for p in element.properties if p.identifier != "rna_type")
+    n = len(attribute.data)
+    if prop.type == "STRING":
+        return np.array([d.value for d in attribute.data], dtype=object)
+    width = int(np.prod([d for d in prop.array_dimensions if d])) if prop.is_array else 1
+    values = np.empty(n * width, dtype=_DTYPES[prop.type])
+    if values.size:
+        attribute.data.foreach_get(prop.identifier, values)
+    return values

@@ -1,0 +1,595 @@
+"""DEC Smooth end to end: mesh.dec_smooth in headless Blender, checked against the core and on
+what an artist relies on (fixed vertices exactly fixed, nothing else touched, Edit Mode,
+shape keys, errors that leave the meshes as they were)."""
+
+import importlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DATA = Path(__file__).parents[1] / "data"
+
+
+# ---------------------------------------------------------------------------------------- fixtures
+
+@pytest.fixture
+def bpy(addon):
+    """bpy with an empty scene (read_homefile keeps the add-on enabled; factory settings would not)."""
+    import bpy as _bpy
+
+    if _bpy.context.object is not None and _bpy.context.object.mode != 'OBJECT':
+        _bpy.ops.object.mode_set(mode='OBJECT')
+    _bpy.ops.wm.read_homefile(use_empty=True)
+    return _bpy
+
+
+@pytest.fixture(scope="module")
+def bm(addon):
+    """The add-on's mesh I/O module (operators/blender_mesh.py)."""
+    return importlib.import_module(addon.__name__ + ".operators.blender_mesh")
+
+
+@pytest.fixture(scope="module")
+def core(addon):
+    """The add-on's copy of the DEC core, the one the operator calls."""
+    return importlib.import_module(addon.__name__ + ".dec")
+
+
+# ---------------------------------------------------------------------------------------- helpers
+
+def select_only(bpy, *objects):
+    for ob in bpy.context.view_layer.objects:
+        ob.select_set(False)
+    for ob in objects:
+        ob.select_set(True)
+    bpy.context.view_layer.objects.active = objects[0]
+
+
+def import_obj(bpy, name):
+    bpy.ops.wm.obj_import(filepath=str(DATA / name))
+    return bpy.context.active_object
+
+
+def add_noise(bm, ob, amplitude, seed=0):
+    """Noise along the vertex normals, ``amplitude`` mean edge lengths (standard deviation).
+
+    Normal noise is what a smoothing flow removes; tangential jitter is left alone by design
+    (linear precision) and would only blur a roughness measure."""
+    me = ob.data
+    p = bm.read_positions(me)
+    e = bm.read_edges(me)
+    h = np.linalg.norm(p[e[:, 1]] - p[e[:, 0]], axis=1).mean()
+    normals = np.empty(3 * len(p), dtype=np.float32)
+    me.vertex_normals.foreach_get("vector", normals)
+    heights = amplitude * h * np.random.default_rng(seed).standard_normal((len(p), 1))
+    bm.write_positions(me, p + heights * normals.reshape(-1, 3))
+    return bm.read_positions(me)
+
+
+def expected_flow(bm, core, ob, positions=None, **kwargs):
+    """What dec.mean_curvature_flow gives on the object's own arrays, rounded to float32 storage."""
+    me = ob.data
+    p = bm.read_positions(me) if positions is None else positions
+    kwargs = {"dt": 1.0, "iterations": 3, **kwargs}
+    return core.mean_curvature_flow(p, bm.read_faces(me), **kwargs).astype(np.float32).astype(np.float64)
+
+
+def mesh_roughness(bm, core, ob, positions=None):
+    me = ob.data
+    offsets, corners = bm.read_faces(me)
+    mesh = core.PolyMesh.from_csr(bm.read_positions(me), offsets, corners)
+    return core.roughness(mesh, positions)
+
+
+def grid(bpy, bm, n=12, size=2.0, z_amplitude=0.0, seed=0, name=None):
+    """An n x n vertex grid primitive in the z = 0 plane; interior z noise of ``z_amplitude`` (absolute).
+    Returns (object, boundary mask)."""
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=n, y_subdivisions=n, size=size)
+    ob = bpy.context.active_object
+    if name:
+        ob.name = name
+    p = bm.read_positions(ob.data)
+    boundary = (np.abs(p[:, :2]) > 0.5 * size * (1 - 1e-6)).any(axis=1)
+    p[:, 2] = np.where(boundary, 0.0, z_amplitude * np.random.default_rng(seed).standard_normal(len(p)))
+    bm.write_positions(ob.data, p)
+    return ob, boundary
+
+
+def non_manifold_object(bpy, name="NonManifold"):
+    """Three triangles on edge 0-1 (a fin), built with from_pydata; Blender accepts it, the core won't."""
+    me = bpy.data.meshes.new(name)
+    me.from_pydata([(0, 0, 0), (1, 0, 0), (0.5, 1, 0), (0.5, -1, 0), (0.5, 0, 1)], [],
+                   [(0, 1, 2), (1, 0, 3), (0, 1, 4)])
+    ob = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+# ---------------------------------------------------------------------------------------- registration
+
+def test_laplacian_menu_is_the_core_registry(bpy, core):
+    op = bpy.ops.mesh.dec_smooth.get_rna_type()
+    enum = op.properties["laplacian"]
+    assert [i.identifier for i in enum.enum_items] == list(core.LAPLACIANS)
+    assert [i.name for i in enum.enum_items] == [e.label for e in core.LAPLACIANS.values()]
+    assert [i.description for i in enum.enum_items] == [e.description for e in core.LAPLACIANS.values()]
+    assert enum.default == core.smoothing.DEFAULT_LAPLACIAN
+    assert op.properties["time_step"].default == 1.0 and op.properties["iterations"].default == 3
+    assert bpy.types.MESH_OT_dec_smooth.bl_options == {'REGISTER', 'UNDO'}
+    settings = bpy.context.scene.dec_smooth_settings
+    assert settings.laplacian == core.smoothing.DEFAULT_LAPLACIAN
+
+
+def test_unregister_removes_menu_entries_and_settings(bpy, addon):
+    menus = (bpy.types.VIEW3D_MT_object, bpy.types.VIEW3D_MT_edit_mesh_vertices)
+
+    def entries():
+        return [[f.__name__ for f in m._dyn_ui_initialize()].count("draw_smooth_entry") for m in menus]
+
+    assert entries() == [1, 1]
+    addon.unregister()
+    try:
+        assert entries() == [0, 0]
+        assert not hasattr(bpy.types.Scene, "dec_smooth_settings")
+        assert "dec_smooth" not in dir(bpy.ops.mesh)
+    finally:
+        addon.register()
+    assert entries() == [1, 1]
+
+
+class CheckingLayout:
+    """Stands in for bpy.types.UILayout (headless Blender has no area to draw in): checks that
+    every drawn property exists and records the operator buttons."""
+
+    def __init__(self):
+        self.buttons = []
+        self.drawn = []
+
+    def column(self, **_):
+        return self
+
+    row = box = column
+
+    def separator(self, **_):
+        pass
+
+    def prop(self, data, name, **_):
+        assert name in data.bl_rna.properties, name
+        self.drawn.append(name)
+
+    def prop_search(self, data, name, search_data, search_name, **_):
+        assert name in data.bl_rna.properties and hasattr(search_data, search_name)
+        self.drawn.append(name)
+
+    def operator(self, idname, **_):
+        module, name = idname.split(".")
+        rna = getattr(getattr(__import__("bpy").ops, module), name).get_rna_type()
+        props = type("OperatorProperties", (), {})()
+        for key in rna.properties.keys():
+            setattr(props, key, None)
+        self.buttons.append((idname, props))
+        return props
+
+
+def test_panel_and_menus_draw_and_pass_the_scene_settings(bpy, addon):
+    panels = importlib.import_module(addon.__name__ + ".ui.panels")
+    menus = importlib.import_module(addon.__name__ + ".ui.menus")
+    smooth = importlib.import_module(addon.__name__ + ".operators.smooth")
+    bpy.ops.mesh.primitive_monkey_add()
+    bpy.context.active_object.vertex_groups.new(name="pin")
+    settings = bpy.context.scene.dec_smooth_settings
+    settings.iterations, settings.time_step, settings.pin_group = 7, 0.25, "pin"
+    settings.output = 'SHAPE_KEY'
+
+    for draw in (lambda s: panels.VIEW3D_PT_dec_smooth.draw(s, bpy.context),
+                 lambda s: menus.draw_smooth_entry(s, bpy.context)):
+        owner = type("Owner", (), {})()
+        owner.layout = CheckingLayout()
+        draw(owner)
+        [(idname, props)] = owner.layout.buttons
+        assert idname == "mesh.dec_smooth"
+        assert {name: getattr(props, name) for name in smooth.SMOOTHING_PROPERTY_NAMES} == \
+            {name: getattr(settings, name) for name in smooth.SMOOTHING_PROPERTY_NAMES}
+    owner = type("Owner", (), {})()
+    owner.layout = CheckingLayout()
+    smooth.draw_smoothing_properties(owner.layout, settings, bpy.context.active_object)
+    assert owner.layout.drawn == list(smooth.SMOOTHING_PROPERTY_NAMES)
+
+
+def test_poll_explains_why(bpy):
+    assert not bpy.ops.mesh.dec_smooth.poll()
+    with pytest.raises(RuntimeError, match="Select a mesh object"):
+        bpy.ops.mesh.dec_smooth()
+    bpy.ops.mesh.primitive_monkey_add()
+    assert bpy.ops.mesh.dec_smooth.poll()
+    bpy.ops.object.mode_set(mode='SCULPT')
+    with pytest.raises(RuntimeError, match="Object Mode and mesh Edit Mode"):
+        bpy.ops.mesh.dec_smooth()
+    bpy.ops.object.mode_set(mode='OBJECT')
+
+
+# ---------------------------------------------------------------------------------------- object mode
+
+def test_smooths_a_real_mesh_like_the_core_and_touches_nothing_else(bpy, bm, core, capfd):
+    ob = import_obj(bpy, "spot_control_mesh.obj")           # closed quad cage with UVs
+    me = ob.data
+    weights = me.attributes.new("my_weight", 'FLOAT', 'POINT')
+    weights.data.foreach_set("value", np.linspace(0, 1, len(me.vertices), dtype=np.float32))
+    colours = me.color_attributes.new("paint", 'FLOAT_COLOR', 'CORNER')
+    colours.data.foreach_set("color", np.random.default_rng(1).random(4 * len(me.loops), dtype=np.float32))
+    noisy = add_noise(bm, ob, 0.1)
+    before = bm.mesh_snapshot(ob)
+    expected = expected_flow(bm, core, ob)
+
+    assert bpy.ops.mesh.dec_smooth() == {'FINISHED'}
+
+    smoothed = bm.read_positions(me)
+    np.testing.assert_allclose(smoothed, expected, rtol=0, atol=1e-6)   # float32 storage
+    assert mesh_roughness(bm, core, ob, smoothed) < 0.8 * mesh_roughness(bm, core, ob, noisy)
+    assert bm.snapshot_diff(before, bm.mesh_snapshot(ob), ignore_attributes={"position"}) == []
+    assert "UVMap" in before["attributes"] and "my_weight" in before["attributes"]
+    out = capfd.readouterr().out
+    assert "DEC Smooth: 1 object, 188 vertices, 3 iterations" in out
+
+
+def test_roughness_falls_back_to_the_clean_level(bpy, bm, core):
+    ob = import_obj(bpy, "hexaSphere.obj")                  # 1,760 vertices, hexagons and pentagons
+    clean = mesh_roughness(bm, core, ob)
+    noisy = mesh_roughness(bm, core, ob, add_noise(bm, ob, 0.3))
+    bpy.ops.mesh.dec_smooth()
+    smoothed = mesh_roughness(bm, core, ob, bm.read_positions(ob.data))
+    assert noisy > 3 * clean
+    assert smoothed < 0.4 * noisy and smoothed < 1.2 * clean
+
+
+@pytest.mark.parametrize("laplacian", sorted(__import__("dec").LAPLACIANS))
+def test_every_laplacian_reaches_the_core(bpy, bm, core, laplacian):
+    ob = import_obj(bpy, "hexaSphere.obj")                  # closed hexagons and pentagons
+    add_noise(bm, ob, 0.05, seed=2)
+    expected = expected_flow(bm, core, ob, laplacian=laplacian, dt=0.5, iterations=2, rebuild=False)
+    bpy.ops.mesh.dec_smooth(laplacian=laplacian, time_step=0.5, iterations=2, rebuild=False)
+    np.testing.assert_allclose(bm.read_positions(ob.data), expected, rtol=0, atol=1e-6)
+
+
+def test_noisy_plane_flattens_in_its_plane(bpy, bm):
+    """Boundary fixed, z noise decays. Linear precision means a planar mesh is a fixed point, so the
+    in-plane (x, y) drift is a second-order effect of the noise: halving the noise quarters it,
+    while the z correction only halves."""
+    def run(amplitude, jitter=0.0):
+        bpy.ops.wm.read_homefile(use_empty=True)
+        ob, boundary = grid(bpy, bm, n=16, z_amplitude=amplitude, seed=3)
+        if jitter:                                          # irregular but still planar
+            p = bm.read_positions(ob.data)
+            p[~boundary, :2] += jitter * np.random.default_rng(4).uniform(-1, 1, (int((~boundary).sum()), 2))
+            bm.write_positions(ob.data, p)
+        before = bm.read_positions(ob.data)
+        bpy.ops.mesh.dec_smooth(fix_boundary=True)
+        after = bm.read_positions(ob.data)
+        assert np.array_equal(after[boundary], before[boundary])
+        inner = ~boundary
+        xy_drift = np.abs(after[inner, :2] - before[inner, :2]).max()
+        rms = lambda z: np.sqrt(np.mean(z ** 2))              # noqa: E731
+        return xy_drift, rms(before[inner, 2]), rms(after[inner, 2]), abs(after[inner, 2].mean())
+
+    h = 2.0 / 15                                            # grid spacing
+    for jitter in (0.0, 0.2 * h):                           # regular and jittered flat grids stay put
+        drift, _, z_rms, _ = run(0.0, jitter)
+        assert drift < 1e-6 * h and z_rms == 0.0
+    drift_1, z0_1, z1_1, mean_1 = run(0.1 * h)
+    drift_2, z0_2, z1_2, _ = run(0.05 * h)
+    assert z1_1 < 0.5 * z0_1                                 # back toward flat ...
+    assert mean_1 < 0.1 * z0_1                               # ... onto its plane z = 0
+    assert drift_1 < 0.5 * (z0_1 - z1_1)                     # moves mostly across the plane
+    assert 3.0 < drift_1 / drift_2 < 5.0                     # in-plane drift ~ noise^2
+    assert 1.7 < (z0_1 - z1_1) / (z0_2 - z1_2) < 2.3          # z correction ~ noise
+
+
+def test_boundary_and_pin_group_stay_exactly(bpy, bm, core):
+    ob, boundary = grid(bpy, bm, n=12, z_amplitude=0.05, seed=5)
+    inner = np.flatnonzero(~boundary)
+    full, half, below = inner[[10, 11]].tolist(), inner[[40, 61]].tolist(), inner[[25, 70]].tolist()
+    pinned = np.zeros(len(ob.data.vertices), dtype=bool)
+    pinned[full + half] = True
+    group = ob.vertex_groups.new(name="pin")
+    group.add(full, 1.0, 'REPLACE')
+    group.add(half, 0.5, 'REPLACE')                         # the threshold pins too
+    group.add(below, 0.49, 'REPLACE')                       # below it: free
+    before = bm.read_positions(ob.data)
+    expected = expected_flow(bm, core, ob, fixed=pinned)
+
+    bpy.ops.mesh.dec_smooth(pin_group="pin")
+
+    after = bm.read_positions(ob.data)
+    assert np.array_equal(after[boundary | pinned], before[boundary | pinned])
+    assert (np.linalg.norm(after[below] - before[below], axis=1) > 0).all()
+    np.testing.assert_allclose(after, expected, rtol=0, atol=1e-6)
+
+
+def test_fix_boundary_off_moves_the_boundary(bpy, bm):
+    ob, boundary = grid(bpy, bm, n=8, z_amplitude=0.05)
+    before = bm.read_positions(ob.data)
+    bpy.ops.mesh.dec_smooth(fix_boundary=False)
+    assert not np.array_equal(bm.read_positions(ob.data)[boundary], before[boundary])
+
+
+def test_all_selected_objects_smoothed_and_shared_meshes_once(bpy, bm, core):
+    a = import_obj(bpy, "spot_control_mesh.obj")
+    add_noise(bm, a, 0.1, seed=1)
+    b = import_obj(bpy, "hexaSphere.obj")
+    add_noise(bm, b, 0.1, seed=2)
+    twin = a.copy()                                         # linked duplicate: same mesh as a
+    bpy.context.scene.collection.objects.link(twin)
+    expected = {ob.name: expected_flow(bm, core, ob) for ob in (a, b)}
+    select_only(bpy, b, a, twin)
+    assert bpy.ops.mesh.dec_smooth() == {'FINISHED'}
+    for ob in (a, b):
+        np.testing.assert_allclose(bm.read_positions(ob.data), expected[ob.name], rtol=0, atol=1e-6)
+
+
+def test_active_object_counts_even_when_unselected(bpy, bm):
+    ob, _ = grid(bpy, bm, n=6, z_amplitude=0.05)
+    ob.select_set(False)
+    before = bm.read_positions(ob.data)
+    bpy.ops.mesh.dec_smooth()
+    assert not np.array_equal(bm.read_positions(ob.data), before)
+
+
+def test_preserve_volume_on_closed_and_open_meshes(bpy, bm, core, capfd):
+    closed = import_obj(bpy, "spot_control_mesh.obj")
+    add_noise(bm, closed, 0.1)
+    offsets, corners = bm.read_faces(closed.data)
+    mesh = core.PolyMesh.from_csr(bm.read_positions(closed.data), offsets, corners)
+    volume = core.enclosed_volume(mesh)
+    bpy.ops.mesh.dec_smooth(preserve_volume=True)
+    assert core.enclosed_volume(mesh, bm.read_positions(closed.data)) == pytest.approx(volume, rel=1e-5)
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    capfd.readouterr()
+    open_mesh, _ = grid(bpy, bm, n=8, z_amplitude=0.05)
+    expected = expected_flow(bm, core, open_mesh)
+    assert bpy.ops.mesh.dec_smooth(preserve_volume=True) == {'FINISHED'}
+    np.testing.assert_allclose(bm.read_positions(open_mesh.data), expected, rtol=0, atol=1e-6)
+    assert "Preserve Volume needs a closed mesh" in capfd.readouterr().out
+
+
+def test_missing_pin_group_warns_and_still_smooths(bpy, bm, capfd):
+    a, _ = grid(bpy, bm, n=6, z_amplitude=0.05, name="WithGroup")
+    a.vertex_groups.new(name="pin")
+    b, _ = grid(bpy, bm, n=6, z_amplitude=0.05, seed=1, name="WithoutGroup")
+    before = bm.read_positions(b.data)
+    select_only(bpy, a, b)
+    assert bpy.ops.mesh.dec_smooth(pin_group="pin") == {'FINISHED'}
+    assert not np.array_equal(bm.read_positions(b.data), before)
+    assert "WithoutGroup: no vertex group 'pin'" in capfd.readouterr().out
+
+
+def test_faceless_mesh_is_skipped(bpy, capfd):
+    me = bpy.data.meshes.new("Edges")
+    me.from_pydata([(0, 0, 0), (1, 0, 0)], [(0, 1)], [])
+    ob = bpy.data.objects.new("Edges", me)
+    bpy.context.scene.collection.objects.link(ob)
+    select_only(bpy, ob)
+    assert bpy.ops.mesh.dec_smooth() == {'CANCELLED'}
+    assert "Edges: the mesh has no faces" in capfd.readouterr().out
+
+
+# ---------------------------------------------------------------------------------------- errors
+
+def test_bad_mesh_error_names_the_edge_and_changes_nothing(bpy, bm):
+    ob = non_manifold_object(bpy)
+    select_only(bpy, ob)
+    before = bm.mesh_snapshot(ob)
+    with pytest.raises(RuntimeError) as err:
+        bpy.ops.mesh.dec_smooth()
+    message = str(err.value)
+    assert "NonManifold" in message and "edge 0-1" in message and "Traceback" not in message
+    assert bm.snapshot_diff(before, bm.mesh_snapshot(ob)) == []
+
+
+def test_one_bad_object_cancels_the_whole_run(bpy, bm):
+    good, _ = grid(bpy, bm, n=8, z_amplitude=0.05)
+    bad = non_manifold_object(bpy)
+    select_only(bpy, good, bad)
+    before = bm.mesh_snapshot(good)
+    with pytest.raises(RuntimeError, match="NonManifold"):
+        bpy.ops.mesh.dec_smooth()
+    assert bm.snapshot_diff(before, bm.mesh_snapshot(good)) == []
+
+
+@pytest.mark.xfail(reason="dec bug (reported): with loose vertices, MeshError names vertices in the "
+                          "compacted numbering, not the mesh's", strict=False)
+def test_error_names_blender_vertex_indices_with_loose_vertices(bpy):
+    me = bpy.data.meshes.new("Fin")
+    me.from_pydata([(5, 5, 5), (0, 0, 0), (1, 0, 0), (0.5, 1, 0), (0.5, -1, 0), (0.5, 0, 1)], [],
+                   [(1, 2, 3), (2, 1, 4), (1, 2, 5)])
+    ob = bpy.data.objects.new("Fin", me)
+    bpy.context.scene.collection.objects.link(ob)
+    select_only(bpy, ob)
+    with pytest.raises(RuntimeError, match="edge 1-2"):
+        bpy.ops.mesh.dec_smooth()
+
+
+# ---------------------------------------------------------------------------------------- edit mode
+
+def test_edit_mode_smooths_the_selection_only(bpy, bm, core):
+    import bmesh
+
+    ob = import_obj(bpy, "spot_control_mesh.obj")
+    me = ob.data
+    add_noise(bm, ob, 0.1)
+    before = bm.read_positions(me)
+    selected = before[:, 1] > np.median(before[:, 1])       # the upper half
+    me.vertices.foreach_set("select", selected)
+    # Baseline after one Edit Mode round trip: Blender's own conversion adds material_index and
+    # drops the UV selection layers, which is not the operator's doing.
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.object.mode_set(mode='OBJECT')
+    before_snapshot = bm.mesh_snapshot(ob)
+    expected = expected_flow(bm, core, ob, fixed=~selected)
+    bpy.ops.object.mode_set(mode='EDIT')
+
+    assert bpy.ops.mesh.dec_smooth() == {'FINISHED'}
+
+    assert ob.mode == 'EDIT'
+    edit = bmesh.from_edit_mesh(me)                         # what the viewport shows now
+    shown = np.array([v.co[:] for v in edit.verts])
+    np.testing.assert_allclose(shown, expected, rtol=0, atol=1e-6)
+    bpy.ops.object.mode_set(mode='OBJECT')
+    after = bm.read_positions(me)
+    assert np.array_equal(after[~selected], before[~selected])
+    assert (np.linalg.norm(after[selected] - before[selected], axis=1) > 0).all()
+    assert np.array_equal(bm.read_vertex_selection(me), selected)
+    diffs = bm.snapshot_diff(before_snapshot, bm.mesh_snapshot(ob),
+                             ignore_attributes={"position", ".select_vert", ".select_edge", ".select_poly"})
+    assert diffs == []
+
+
+def test_edit_mode_nothing_selected_warns_and_changes_nothing(bpy, bm, capfd):
+    ob, _ = grid(bpy, bm, n=6, z_amplitude=0.05)
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.mesh.select_all(action='DESELECT')
+    bpy.ops.object.mode_set(mode='OBJECT')
+    before = bm.read_positions(ob.data)
+    bpy.ops.object.mode_set(mode='EDIT')
+    assert bpy.ops.mesh.dec_smooth() == {'CANCELLED'}
+    assert ob.mode == 'EDIT'
+    bpy.ops.object.mode_set(mode='OBJECT')
+    assert np.array_equal(bm.read_positions(ob.data), before)
+    assert "nothing selected" in capfd.readouterr().out
+
+
+def test_multi_object_edit_mode_restores_modes_and_selection(bpy, bm):
+    a, _ = grid(bpy, bm, n=6, z_amplitude=0.05, name="A")
+    b, _ = grid(bpy, bm, n=6, z_amplitude=0.05, seed=1, name="B")
+    bystander, _ = grid(bpy, bm, n=6, z_amplitude=0.05, seed=2, name="Bystander")
+    before = {ob.name: bm.read_positions(ob.data) for ob in (a, b, bystander)}
+    select_only(bpy, a, b)
+    bpy.ops.object.mode_set(mode='EDIT')                    # A active, both in Edit Mode, all selected
+    b.select_set(False)                                     # still in Edit Mode, no longer selected
+    bystander.select_set(True)                              # selected, not in Edit Mode
+
+    assert bpy.ops.mesh.dec_smooth() == {'FINISHED'}
+
+    assert (a.mode, b.mode, bystander.mode) == ('EDIT', 'EDIT', 'OBJECT')
+    assert (a.select_get(), b.select_get(), bystander.select_get()) == (True, False, True)
+    assert bpy.context.view_layer.objects.active == a
+    bpy.ops.object.mode_set(mode='OBJECT')
+    assert not np.array_equal(bm.read_positions(a.data), before["A"])
+    assert not np.array_equal(bm.read_positions(b.data), before["B"])
+    assert np.array_equal(bm.read_positions(bystander.data), before["Bystander"])
+
+
+def test_edit_mode_error_leaves_edit_mesh_as_it_was(bpy, bm):
+    ob = non_manifold_object(bpy)
+    select_only(bpy, ob)
+    before = bm.mesh_snapshot(ob)
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.mesh.select_all(action='SELECT')
+    with pytest.raises(RuntimeError, match="edge 0-1"):
+        bpy.ops.mesh.dec_smooth()
+    assert ob.mode == 'EDIT'
+    bpy.ops.object.mode_set(mode='OBJECT')
+    assert bm.snapshot_diff(before, bm.mesh_snapshot(ob),
+                            ignore_attributes={".select_vert", ".select_edge", ".select_poly"}) == []
+
+
+# ---------------------------------------------------------------------------------------- shape keys
+
+def evaluated_positions(bpy, bm, ob):
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    return bm.read_positions(ob.evaluated_get(depsgraph).data)
+
+
+def test_shape_key_output_leaves_the_mesh_and_basis(bpy, bm, core):
+    ob = import_obj(bpy, "spot_control_mesh.obj")
+    add_noise(bm, ob, 0.1)
+    before = bm.mesh_snapshot(ob)
+    noisy = bm.read_positions(ob.data)
+    expected = expected_flow(bm, core, ob)
+
+    bpy.ops.mesh.dec_smooth(output='SHAPE_KEY')
+
+    keys = ob.data.shape_keys.key_blocks
+    assert [k.name for k in keys] == ["Basis", "DEC Smooth"]
+    assert np.array_equal(bm.read_shape_key(keys["Basis"]), noisy)
+    np.testing.assert_allclose(bm.read_shape_key(keys["DEC Smooth"]), expected, rtol=0, atol=1e-6)
+    new = keys["DEC Smooth"]
+    assert new.relative_key == keys["Basis"] and new.value == 1.0 and ob.active_shape_key == new
+    np.testing.assert_allclose(evaluated_positions(bpy, bm, ob), expected, rtol=0, atol=1e-6)
+    assert bm.snapshot_diff(before, bm.mesh_snapshot(ob), ignore_new_shape_keys=True) == []
+
+
+def shape_keyed_grid(bpy, bm):
+    """Noisy grid with Basis and a 'Bump' key (relative to Basis) that lifts a few vertices."""
+    ob, boundary = grid(bpy, bm, n=10, z_amplitude=0.05)
+    ob.shape_key_add(name="Basis", from_mix=False)
+    bump = ob.shape_key_add(name="Bump", from_mix=False)
+    p = bm.read_shape_key(bump)
+    p[[44, 45, 54, 55], 2] += 0.3
+    bm.write_shape_key(bump, p)
+    bump.value = 1.0
+    return ob, boundary
+
+
+def test_active_shape_key_is_the_one_smoothed(bpy, bm, core):
+    ob, boundary = shape_keyed_grid(bpy, bm)
+    keys = ob.data.shape_keys.key_blocks
+    ob.active_shape_key_index = keys.find("Bump")
+    before = bm.mesh_snapshot(ob)
+    bump = bm.read_shape_key(keys["Bump"])
+    expected = expected_flow(bm, core, ob, positions=bump)
+
+    bpy.ops.mesh.dec_smooth()
+
+    np.testing.assert_allclose(bm.read_shape_key(keys["Bump"]), expected, rtol=0, atol=1e-6)
+    assert bm.snapshot_diff(before, bm.mesh_snapshot(ob), ignore_shape_keys={"Bump"}) == []
+
+
+def test_smoothing_the_basis_keeps_relative_keys_offsets(bpy, bm, core):
+    ob, boundary = shape_keyed_grid(bpy, bm)
+    keys = ob.data.shape_keys.key_blocks
+    ob.active_shape_key_index = keys.find("Basis")
+    basis, bump = bm.read_shape_key(keys["Basis"]), bm.read_shape_key(keys["Bump"])
+    expected = expected_flow(bm, core, ob, positions=basis)
+
+    bpy.ops.mesh.dec_smooth()
+
+    new_basis = bm.read_shape_key(keys["Basis"])
+    np.testing.assert_allclose(new_basis, expected, rtol=0, atol=1e-6)
+    assert np.array_equal(bm.read_positions(ob.data), new_basis)     # mesh follows the reference key
+    np.testing.assert_allclose(bm.read_shape_key(keys["Bump"]) - new_basis, bump - basis, rtol=0, atol=1e-6)
+
+
+def test_shape_key_output_from_a_non_basis_key_is_relative_to_it(bpy, bm, core):
+    ob, _ = shape_keyed_grid(bpy, bm)
+    keys = ob.data.shape_keys.key_blocks
+    ob.active_shape_key_index = keys.find("Bump")
+    expected = expected_flow(bm, core, ob, positions=bm.read_shape_key(keys["Bump"]))
+
+    bpy.ops.mesh.dec_smooth(output='SHAPE_KEY')
+
+    new = ob.active_shape_key
+    assert new.name == "DEC Smooth" and new.relative_key == keys["Bump"]
+    # Basis + Bump (1) + smoothing correction (1) = the smoothed Bump shape.
+    np.testing.assert_allclose(evaluated_positions(bpy, bm, ob), expected, rtol=0, atol=1e-5)
+
+
+def test_edit_mode_on_a_shape_key_smooths_that_key(bpy, bm, core):
+    import bmesh
+
+    ob, _ = shape_keyed_grid(bpy, bm)
+    keys = ob.data.shape_keys.key_blocks
+    ob.active_shape_key_index = keys.find("Bump")
+    basis = bm.read_shape_key(keys["Basis"])
+    expected = expected_flow(bm, core, ob, positions=bm.read_shape_key(keys["Bump"]))
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.mesh.select_all(action='SELECT')
+
+    bpy.ops.mesh.dec_smooth()
+
+    shown = np.array([v.co[:] for v in bmesh.from_edit_mesh(ob.data).verts])
+    np.testing.assert_allclose(shown, expected, rtol=0, atol=1e-6)
+    bpy.ops.object.mode_set(mode='OBJECT')
+    np.testing.assert_allclose(bm.read_shape_key(keys["Bump"]), expected, rtol=0, atol=1e-6)
+    assert np.array_equal(bm.read_shape_key(keys["Basis"]), basis)

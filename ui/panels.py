@@ -1,0 +1,60 @@
+"""The "DEC" tab of the 3D Viewport sidebar (N panel).
+
+The panel edits persistent settings stored on the scene (``scene.dec_smooth_settings``, saved
+with the .blend) and its button runs ``mesh.dec_smooth`` with them; after a run, the redo panel
+(Adjust Last Operation) tweaks that run without touching the scene settings. The menu entries
+(ui/menus.py) use the same settings, so the panel and the menus always do the same thing.
+"""
+
+import bpy
+
+from ..operators import smooth
+
+
+class DEC_PG_smooth_settings(bpy.types.PropertyGroup):
+    """Scene-level DEC Smooth settings shown in the sidebar."""
+
+    # Same definitions as the operator's (smooth.smoothing_properties), attached at register.
+    __annotations__ = smooth.smoothing_properties()
+
+
+def define_settings_properties():
+    smooth.define_smoothing_properties(DEC_PG_smooth_settings)
+
+
+def register_scene_settings():
+    bpy.types.Scene.dec_smooth_settings = bpy.props.PointerProperty(type=DEC_PG_smooth_settings)
+
+
+def unregister_scene_settings():
+    del bpy.types.Scene.dec_smooth_settings
+
+
+def smooth_button(layout, context, text=None, icon='NONE'):
+    """A ``mesh.dec_smooth`` button that runs with the scene's settings."""
+    op = layout.operator(smooth.MESH_OT_dec_smooth.bl_idname, icon=icon,
+                         **({} if text is None else {"text": text}))
+    settings = getattr(context.scene, "dec_smooth_settings", None)
+    if settings is not None:
+        for name in smooth.SMOOTHING_PROPERTY_NAMES:
+            setattr(op, name, getattr(settings, name))
+    return op
+
+
+class VIEW3D_PT_dec_smooth(bpy.types.Panel):
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "DEC"
+    bl_label = "DEC Smooth"
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode in {'OBJECT', 'EDIT_MESH'}
+
+    def draw(self, context):
+        layout = self.layout
+        smooth.draw_smoothing_properties(layout, context.scene.dec_smooth_settings,
+                                         context.active_object)
+        layout.separator()
+        text = "Smooth Selected" if context.mode == 'EDIT_MESH' else "Smooth"
+        smooth_button(layout.row(), context, text=text, icon='MOD_SMOOTH')
