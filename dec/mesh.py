@@ -16,7 +16,17 @@ from .assembly import chunks
 
 
 class MeshError(ValueError):
-    """Invalid mesh input; the message names the offending vertex, edge or face."""
+    """Invalid mesh input; the message names the offending vertex, edge or face.
+
+    Attributes for programs (e.g. to select the culprit in an editor), in the caller's numbering:
+    ``kind`` (a short tag such as "non_manifold", "orientation", "zero_area"), and ``faces``,
+    ``edge`` (a vertex pair) and ``vertex`` where they apply (None otherwise).
+    """
+
+    def __init__(self, message, *, kind="invalid", faces=None, edge=None, vertex=None):
+        super().__init__(message)
+        self.kind, self.edge, self.vertex = kind, edge, vertex
+        self.faces = None if faces is None else [int(f) for f in np.atleast_1d(faces)]
 
 
 class FaceGroup:
@@ -58,12 +68,12 @@ def cyclic_shift(a, k=1):
 def _as_vertices(vertices):
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3:
-        raise MeshError(f"vertices must be an (n, 3) array of coordinates, got shape {v.shape}")
+        raise MeshError(f"vertices must be an (n, 3) array of coordinates, got shape {v.shape}", kind="shape")
     bad = ~np.isfinite(v).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise MeshError(f"vertex {i} has a non-finite coordinate {tuple(v[i])} "
-                        f"({int(bad.sum())} such vertices)")
+                        f"({int(bad.sum())} such vertices)", kind="non_finite", vertex=i)
     return np.ascontiguousarray(v)
 
 
@@ -128,18 +138,18 @@ class PolyMesh:
         n_in = len(v)
         degree = np.diff(offsets)
         if len(degree) == 0:
-            raise MeshError("the mesh has no faces")
+            raise MeshError("the mesh has no faces", kind="empty")
         small = np.flatnonzero(degree < 3)
         if small.size:
             f = int(small[0])
             raise MeshError(f"face {f} has {int(degree[f])} vertices; a face needs at least 3 "
-                            f"({small.size} such faces)")
+                            f"({small.size} such faces)", kind="small_face", faces=f)
         out = (corner_verts < 0) | (corner_verts >= n_in)
         if out.any():
             c = int(np.flatnonzero(out)[0])
             f = int(np.searchsorted(offsets, c, side="right") - 1)
             raise MeshError(f"face {f} uses vertex index {int(corner_verts[c])}, "
-                            f"outside 0..{n_in - 1}")
+                            f"outside 0..{n_in - 1}", kind="index_range", faces=f)
         self.face_offsets = offsets
         self.face_degree = degree
         self.face_vertices = corner_verts
@@ -150,7 +160,8 @@ class PolyMesh:
             unused = np.flatnonzero(~used)
             if not drop_unused:
                 raise MeshError(f"vertex {int(unused[0])} is used by no face ({unused.size} unused "
-                                f"vertices); remove them or pass drop_unused=True")
+                                f"vertices); remove them or pass drop_unused=True", kind="unused_vertex",
+                                vertex=int(unused[0]))
             remap = np.cumsum(used) - 1
             corner_verts = remap[corner_verts]
             self.vertex_ids = np.flatnonzero(used)
@@ -191,9 +202,10 @@ class PolyMesh:
             e = int(over[0])
             fs = np.unique(self.corner_face[corner_edge == e])
             self._raise_if_duplicated(fs)
-            raise MeshError(f"edge {edges[e, 0]}-{edges[e, 1]} is shared by {int(count[e])} faces "
+            a, b = self._input_ids(edges[e])
+            raise MeshError(f"edge {a}-{b} is shared by {int(count[e])} faces "
                             f"({', '.join(map(str, fs[:6]))}): the mesh is not manifold "
-                            f"({over.size} such edges)")
+                            f"({over.size} such edges)", kind="non_manifold", faces=fs, edge=(a, b))
         sign = np.where(tail < head, 1.0, -1.0)
         # an interior edge must be traversed once in each direction
         sgn_sum = np.bincount(corner_edge, weights=sign, minlength=len(edges))
@@ -202,9 +214,10 @@ class PolyMesh:
             e = int(bad[0])
             fs = np.unique(self.corner_face[corner_edge == e])
             self._raise_if_duplicated(fs)
-            raise MeshError(f"faces {fs[0]} and {fs[-1]} both traverse edge {edges[e, 0]}-{edges[e, 1]} "
+            a, b = self._input_ids(edges[e])
+            raise MeshError(f"faces {fs[0]} and {fs[-1]} both traverse edge {a}-{b} "
                             f"in the same direction: inconsistent orientation, or a duplicated face "
-                            f"({bad.size} such edges)")
+                            f"({bad.size} such edges)", kind="orientation", faces=fs, edge=(a, b))
         self.edges = edges
         self.corner_edge = corner_edge
         self.corner_sign = sign
@@ -223,7 +236,12 @@ class PolyMesh:
             for j in range(i + 1, len(faces)):
                 if sets[i] == sets[j]:
                     raise MeshError(f"faces {int(faces[i])} and {int(faces[j])} use the same vertices "
-                                    f"{sorted(sets[i])} (a duplicated face)")
+                                    f"{self._input_ids(sorted(sets[i]))} (a duplicated face)",
+                                    kind="duplicate_face", faces=[faces[i], faces[j]])
+
+    def _input_ids(self, local):
+        """Vertex indices of this mesh in the caller's numbering (differs after drop_unused)."""
+        return [int(i) for i in self.vertex_ids[np.asarray(local, dtype=np.int64)]]
 
     def _build_groups(self):
         groups = []
@@ -243,7 +261,8 @@ class PolyMesh:
                 row = s[int(rep[0])]
                 vtx = int(row[1:][row[1:] == row[:-1]][0])
                 raise MeshError(f"face {int(faces[rep[0]])} repeats vertex {vtx} "
-                                f"({rep.size} faces of degree {n} repeat a vertex)")
+                                f"({rep.size} faces of degree {n} repeat a vertex)",
+                                kind="repeated_vertex", faces=faces[rep[0]], vertex=vtx)
 
     def _check_areas(self):
         # zero area relative to the face's own size: |a_f| <= 1e-12 * sum_i |E_i|^2 (scale-free)
@@ -254,7 +273,8 @@ class PolyMesh:
         if bad.size:
             f = int(bad[0])
             raise MeshError(f"face {f} has zero area (degenerate or collinear vertices "
-                            f"{list(self.face(f))}); {bad.size} such faces")
+                            f"{self._input_ids(self.face(f))}); {bad.size} such faces",
+                            kind="zero_area", faces=f)
 
     # ------------------------------------------------------------------ topology
     @property

@@ -103,3 +103,24 @@ def test_euler_characteristic_of_bundled_meshes():
     assert data_mesh("spot_control_mesh").euler_characteristic == 2
     assert data_mesh("catmark_torus").euler_characteristic == 0
     assert data_mesh("catmark_toroidal_tet").euler_characteristic == -4
+
+
+def test_errors_use_the_callers_vertex_numbering_after_dropping_unused():
+    # vertex 0 is loose; the fin on edge 2-3 must be reported in the input numbering
+    v = [[9, 9, 9]] + SQ + [[1, -1, 0]]
+    faces = [[1, 2, 3, 4], [2, 5, 6, 3], [2, 3, 7]]
+    with pytest.raises(dec.MeshError, match="edge 2-3 is shared by 3 faces") as info:
+        dec.PolyMesh(v, faces, drop_unused=True)
+    assert info.value.kind == "non_manifold" and info.value.edge == (2, 3) and info.value.faces == [0, 1, 2]
+
+
+@pytest.mark.parametrize("faces, kind", [
+    ([[0, 1, 2, 3], [2, 5, 4, 1]], "orientation"),
+    ([[0, 1, 2, 3], [1, 4, 5, 2], [2, 3, 0, 1]], "duplicate_face"),
+    ([[0, 1, 2, 1]], "repeated_vertex"),
+    ([[0, 1, 9]], "index_range"),
+])
+def test_error_kinds(faces, kind):
+    with pytest.raises(dec.MeshError) as info:
+        dec.PolyMesh(SQ, faces, drop_unused=True)
+    assert info.value.kind == kind

@@ -397,8 +397,6 @@ def test_one_bad_object_cancels_the_whole_run(bpy, bm):
     assert bm.snapshot_diff(before, bm.mesh_snapshot(good)) == []
 
 
-@pytest.mark.xfail(reason="dec bug (reported): with loose vertices, MeshError names vertices in the "
-                          "compacted numbering, not the mesh's", strict=False)
 def test_error_names_blender_vertex_indices_with_loose_vertices(bpy):
     me = bpy.data.meshes.new("Fin")
     me.from_pydata([(5, 5, 5), (0, 0, 0), (1, 0, 0), (0.5, 1, 0), (0.5, -1, 0), (0.5, 0, 1)], [],
