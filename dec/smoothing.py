@@ -91,7 +91,7 @@ def _rescale_free(mesh, v, free, target):
 
 def mean_curvature_flow(vertices, faces, *, dt, iterations=1, laplacian=DEFAULT_LAPLACIAN, fixed=None,
                         fix_boundary=True, rebuild=True, preserve_volume=False, params=None,
-                        rtol=1e-10, progress=None):
+                        rtol=1e-8, progress=None):
     """Implicit mean-curvature flow; returns the new (nV, 3) vertex positions (spec §6.1).
 
     ``dt`` is scale-free: the time step is tau = dt * hbar^2 with hbar the mean edge length of the
@@ -102,8 +102,9 @@ def mean_curvature_flow(vertices, faces, *, dt, iterations=1, laplacian=DEFAULT_
     indices of vertices that do not move, in addition to the boundary when ``fix_boundary``.
     ``rebuild``: rebuild L from the current positions every iteration (the paper's scheme); otherwise
     keep the L of the input. ``preserve_volume`` (closed meshes): after each step scale the free
-    vertices about their centroid to restore the enclosed volume. ``progress(i, n)`` is called after
-    each iteration. Unused vertices stay where they are.
+    vertices about their centroid to restore the enclosed volume. ``rtol``: relative residual of each
+    linear solve (1e-8 keeps the solver error below the float32 resolution Blender stores positions
+    in). ``progress(i, n)`` is called after each iteration. Unused vertices stay where they are.
     """
     if laplacian not in LAPLACIANS:
         raise ValueError(f"unknown Laplacian {laplacian!r}; choose one of {sorted(LAPLACIANS)}")
@@ -152,17 +153,17 @@ def mean_curvature_flow(vertices, faces, *, dt, iterations=1, laplacian=DEFAULT_
 
 def _step(L, M, v, tau, fi, bi, symmetric, rtol):
     L = sp.csr_matrix(L)
-    if symmetric:
-        S = sp.diags(M.diagonal()) @ L                       # stiffness
-        A = (sp.diags(M.diagonal()[fi]) + tau * S[fi][:, fi])
-        rhs = M.diagonal()[fi, None] * v[fi]
-        if bi.size:
-            rhs = rhs - tau * (S[fi][:, bi] @ v[bi])
-    else:
-        A = sp.identity(len(fi), format="csr") + tau * L[fi][:, fi]
-        rhs = v[fi]
-        if bi.size:
-            rhs = rhs - tau * (L[fi][:, bi] @ v[bi])
+    mass = M.diagonal()
+    K = sp.diags(mass) @ L if symmetric else L               # stiffness S = M L, or L itself
+    if bi.size:
+        K_ff, K_fb = K[fi][:, fi], K[fi][:, bi]
+    else:                                                    # nothing fixed: no slicing copies
+        K_ff, K_fb = K, None
+    diag = mass[fi] if symmetric else np.ones(len(fi))
+    A = (sp.diags(diag) + tau * K_ff).tocsr()
+    rhs = diag[:, None] * v[fi]
+    if K_fb is not None:
+        rhs = rhs - tau * (K_fb @ v[bi])
     new = v.copy()
     new[fi] = solve(A, rhs, spd=symmetric, rtol=rtol, x0=v[fi])
     return new

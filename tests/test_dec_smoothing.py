@@ -106,14 +106,15 @@ def test_preserve_volume_and_degenerate_parameters():
 
 def test_rebuild_false_uses_the_input_laplacian():
     m = _noisy_sphere(seed=4)
-    one = dec.mean_curvature_flow(m, None, dt=1.0, iterations=2, rebuild=False, laplacian="pv_stable")
+    one = dec.mean_curvature_flow(m, None, dt=1.0, iterations=2, rebuild=False, laplacian="pv_stable",
+                                  rtol=1e-13)
     L, _ = dec.LAPLACIANS["pv_stable"](m)
     import scipy.sparse as sp
     import scipy.sparse.linalg as sla
     tau = m.mean_edge_length ** 2
     A = (sp.identity(m.n_vertices) + tau * L).tocsc()
     expect = sla.spsolve(A, sla.spsolve(A, m.vertices))
-    np.testing.assert_allclose(one, expect, atol=1e-8)
+    np.testing.assert_allclose(one, expect, atol=1e-11)
 
 
 def test_unused_vertices_stay_and_csr_faces_accepted():

@@ -1,7 +1,11 @@
-"""Headless demo: build the polygonal DEC on the bundled Catmull–Clark cage of Spot and report.
+"""Headless demo on the bundled Catmull–Clark cage of Spot (public domain, Keenan Crane).
 
-Prints the mesh, the time to build every operator, the exact identities (spec §7.4) measured on the
-cage, and the convergence slopes of a few operators on generated meshes (spec §7.3).
+1. The DEC core: build every operator on the cage, print the exact identities (spec §7.4) and the
+   convergence slopes of a few operators on generated meshes (spec §7.3).
+2. DEC Smooth in Blender (bpy module, background mode): import the cage with Blender's OBJ importer,
+   add seeded noise along the vertex normals, run ``bpy.ops.mesh.dec_smooth`` with the default
+   (stabilised PV) Laplacian and with the paper's PV Laplacian, print the roughness before/after and
+   the time, and write out/demo_smooth.blend and out/demo_smooth.obj.
 
 Run from anywhere:  .venv/bin/python tools/demo.py [path/to/mesh.obj]
 """
@@ -11,6 +15,8 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+
+import tempfile  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -64,8 +70,66 @@ def convergence():
         print(f"  {fam:<14s} {cells}")
 
 
+OUT = os.path.join(ROOT, "out")
+NOISE = 0.15          # x mean edge length, along the vertex normals
+TIME_STEP, ITERATIONS = 0.1, 3    # mild: a cage's features are one edge long
+
+
+def smoothing_demo(path):
+    """Import ``path`` into Blender, add noise, smooth with the add-on; write .blend and .obj to out/."""
+    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="dec_demo_user_"))
+    import bpy
+    sys.path.insert(0, os.path.join(ROOT, "tools"))
+    from addon_loader import load_addon
+    addon = load_addon(ROOT)
+    blender_mesh = sys.modules[addon.__name__ + ".operators.blender_mesh"]
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.obj_import(filepath=path)
+    ob = bpy.context.selected_objects[0]
+    bpy.context.view_layer.objects.active = ob
+    me = ob.data
+    clean = blender_mesh.read_positions(me)
+    offsets, corners = blender_mesh.read_faces(me)
+    mesh = dec.PolyMesh.from_csr(clean, offsets, corners, drop_unused=True)
+    normals = np.zeros_like(clean)
+    np.add.at(normals, mesh.vertex_ids[mesh.face_vertices], mesh.face_vector_areas[mesh.corner_face])
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    rng = np.random.default_rng(7)
+    noisy = clean + NOISE * mesh.mean_edge_length * rng.standard_normal((len(clean), 1)) * normals
+    print(f"\nDEC Smooth in Blender {bpy.app.version_string} (background): {ob.name}, "
+          f"{len(me.vertices)} vertices, {len(me.polygons)} faces, noise {NOISE} x mean edge along normals")
+    r_clean, r_noisy = dec.roughness(mesh, clean), dec.roughness(mesh, noisy)
+    print(f"  roughness (mean |x - neighbour average| / mean edge): clean {r_clean:.4f}, noisy {r_noisy:.4f}")
+    results = {}
+    for laplacian in (dec.smoothing.DEFAULT_LAPLACIAN, "pv"):
+        blender_mesh.write_positions(me, noisy)
+        t = time.perf_counter()
+        bpy.ops.mesh.dec_smooth(laplacian=laplacian, iterations=ITERATIONS, time_step=TIME_STEP,
+                                preserve_volume=True)
+        dt = time.perf_counter() - t
+        smoothed = blender_mesh.read_positions(me)
+        results[laplacian] = smoothed
+        r = dec.roughness(mesh, smoothed)
+        print(f"  {dec.LAPLACIANS[laplacian].label:<16s} {ITERATIONS} iterations, dt {TIME_STEP}, preserve volume: "
+              f"roughness {r:.4f} "
+              f"({100 * (1 - r / r_noisy):.0f} % removed), volume {dec.enclosed_volume(mesh, smoothed) / dec.enclosed_volume(mesh, noisy):.3f} x, "
+              f"{dt * 1e3:.0f} ms")
+    blender_mesh.write_positions(me, results[dec.smoothing.DEFAULT_LAPLACIAN])
+    os.makedirs(OUT, exist_ok=True)
+    blend, obj = os.path.join(OUT, "demo_smooth.blend"), os.path.join(OUT, "demo_smooth.obj")
+    for target in (blend, obj):
+        if os.path.abspath(target) == os.path.abspath(path):
+            raise SystemExit(f"refusing to overwrite the input {path}")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    bpy.ops.wm.obj_export(filepath=obj, export_selected_objects=True, export_materials=False)
+    print(f"  wrote {os.path.relpath(blend, ROOT)} and {os.path.relpath(obj, ROOT)}")
+
+
 def main(argv):
-    path = argv[1] if len(argv) > 1 else DEFAULT_MESH
+    path = os.path.abspath(argv[1] if len(argv) > 1 else DEFAULT_MESH)
+    if not os.path.isfile(path):
+        raise SystemExit(f"no such mesh file: {path}")
     t = time.perf_counter()
     mesh = read_obj(path)
     ops = dec.DEC(mesh)
@@ -81,6 +145,7 @@ def main(argv):
     print(f"  read + all operators (d, star, Delta_0..2) in {dt * 1e3:.1f} ms")
     identities(mesh)
     convergence()
+    smoothing_demo(path)
     return 0
 
 

@@ -1,8 +1,12 @@
 """Fixtures for tests that need Blender (bpy); tests/conftest.py has already isolated it."""
 
+import sys
+from pathlib import Path
+
 import pytest
 
-from addon_loader import load_addon
+sys.path.insert(0, str(Path(__file__).absolute().parents[2] / "tools"))
+from addon_loader import load_addon  # noqa: E402
 
 
 @pytest.fixture(scope="session")

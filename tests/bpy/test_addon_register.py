@@ -63,7 +63,7 @@ def test_loader_handles_any_checkout_name(repo_root, tmp_path, folder, expected)
     checkout = tmp_path / folder
     checkout.symlink_to(repo_root, target_is_directory=True)
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
-    proc = subprocess.run([sys.executable, "-c", _CHILD, str(Path(__file__).parent), str(checkout)],
+    proc = subprocess.run([sys.executable, "-c", _CHILD, str(repo_root / "tools"), str(checkout)],
                           env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert f"MODULE {expected}" in proc.stdout.splitlines()
