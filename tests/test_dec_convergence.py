@@ -4,6 +4,8 @@ Slopes are fitted over N = 16, 32, 64 and compared with the specification's inde
 (tests/spec_baselines.py) within ±0.3; finest-level errors within 15 %. A wrong coefficient or sign in
 any operator turns its O(h^2) error into O(1) and fails both checks.
 """
+from functools import lru_cache
+
 import numpy as np
 import pytest
 
@@ -14,9 +16,14 @@ from spec_baselines import CURVED_FINEST, CURVED_SLOPES, FAMILIES, PLANE_FINEST,
 TOL = 0.3
 
 
+@lru_cache(maxsize=None)
+def _study(fam):
+    return V.convergence_study(V.PLANE_FAMILIES[fam], V.PLANE_CASES)
+
+
 @pytest.fixture(scope="module", params=FAMILIES)
 def plane_study(request):
-    return request.param, V.convergence_study(V.PLANE_FAMILIES[request.param], V.PLANE_CASES)
+    return request.param, _study(request.param)
 
 
 @pytest.fixture(scope="module", params=list(V.CURVED_FAMILIES))
@@ -40,10 +47,9 @@ def test_plane_finest_errors_match_spec(plane_study):
             np.testing.assert_allclose(study["errors"][q][-1], ref, rtol=0.15, err_msg=f"{fam} {q}")
 
 
-def test_regular_meshes_are_second_order(plane_study):
-    fam, study = plane_study
-    if fam not in ("quad", "tri"):
-        pytest.skip("regular meshes only")
+@pytest.mark.parametrize("fam", ["quad", "tri"])
+def test_regular_meshes_are_second_order(fam):
+    study = _study(fam)
     # on regular grids every operator is O(h^2) in the interior, except where the spec documents less
     # (triangles: 1^1 wedge and Delta_2 are first order)
     low = {"tri": {"β1∧γ1", "Δ2ω2"}}.get(fam, set())
@@ -51,10 +57,9 @@ def test_regular_meshes_are_second_order(plane_study):
         assert s_l2 > (0.6 if q in low else 1.6), (fam, q, s_l2)
 
 
-def test_jittered_plateaus_where_spec_documents_them(plane_study):
-    fam, study = plane_study
-    if fam not in ("quad jit 0.2", "hexquad"):
-        pytest.skip("strongly irregular meshes only")
+@pytest.mark.parametrize("fam", ["quad jit 0.2", "hexquad"])
+def test_jittered_plateaus_where_spec_documents_them(fam):
+    study = _study(fam)
     s = study["slopes"]
     # first-order quantities still converge in L2 ...
     for q in ["α0∧β1", "α0∧ω2", "⋆α0", "⋆β1", "i_X β1", "i_X ω2", "L_X α0"]:
