@@ -96,8 +96,7 @@ def flat(mesh, X, at="vertices"):
     if at == "faces":
         if X.shape != (mesh.n_faces, 3):
             raise ValueError(f"per-face vectors must have shape ({mesh.n_faces}, 3), got {X.shape}")
-        s = np.stack([np.bincount(mesh.corner_edge, weights=X[mesh.corner_face, k], minlength=mesh.n_edges)
-                      for k in range(3)], axis=1) / mesh.edge_face_count[:, None]
+        s = mesh.sum_over(mesh.corner_edge, X[mesh.corner_face], mesh.n_edges) / mesh.edge_face_count[:, None]
         return np.einsum("ed,ed->e", s, ev)
     raise ValueError(f"at must be 'vertices' or 'faces', not {at!r}")
 
@@ -108,20 +107,18 @@ def sharp(mesh, alpha, at="faces"):
     Per face u_f = (1/|f|) n_f x sum_i (b_{f,i} - c_f) (alpha_f)_i, exact inverse of flat for constant
     fields on planar faces. at="vertices": X(v) = (1/A_v) sum_{f ∋ v} (|f|/n_f) u_f.
     """
-    from .hodge import side_vectors
     alpha = np.asarray(alpha, dtype=np.float64)
     if alpha.shape != (mesh.n_edges,):
         raise ValueError(f"a 1-form needs {mesh.n_edges} edge values, got shape {alpha.shape}")
     u = np.zeros((mesh.n_faces, 3))
     for g in mesh.groups:
-        _, b = side_vectors(mesh, g)
+        _, b = mesh.side_geometry(g)
         u[g.faces] = np.einsum("fid,fi->fd", b, restrict_1form(g, alpha))
     u = np.cross(mesh.face_normals, u) / mesh.face_areas[:, None]
     if at == "faces":
         return u
     if at == "vertices":
         w = (mesh.face_areas / mesh.face_degree)[mesh.corner_face]
-        acc = np.stack([np.bincount(mesh.face_vertices, weights=w * u[mesh.corner_face, k],
-                                    minlength=mesh.n_vertices) for k in range(3)], axis=1)
+        acc = mesh.sum_over(mesh.face_vertices, w[:, None] * u[mesh.corner_face], mesh.n_vertices)
         return acc / mesh.vertex_areas[:, None]
     raise ValueError(f"at must be 'faces' or 'vertices', not {at!r}")

@@ -322,6 +322,14 @@ class PolyMesh:
         a = coo_matrix((np.ones(self.n_edges), (self.edges[:, 0], self.edges[:, 1])), shape=(nv, nv))
         return connected_components(a, directed=False)
 
+    def sum_over(self, index, values, n):
+        """sum of ``values`` rows grouped by ``index`` into n rows: a vectorised scatter-add (bincount)."""
+        values = np.asarray(values, dtype=np.float64)
+        if values.ndim == 1:
+            return np.bincount(index, weights=values, minlength=n)
+        return np.stack([np.bincount(index, weights=values[:, k], minlength=n)
+                         for k in range(values.shape[1])], axis=1)
+
     def scatter_vertices(self, values, fill=0.0):
         """Map per-vertex values of this mesh back to the input vertex numbering (see ``drop_unused``)."""
         values = np.asarray(values)
@@ -330,10 +338,6 @@ class PolyMesh:
         return out
 
     # ------------------------------------------------------------------ geometry (spec §1), cached
-    def group_positions(self, g):
-        """(m, n, 3) vertex positions of the faces of group g."""
-        return self.vertices[g.verts]
-
     @cached_property
     def _group_geometry(self):
         """Per degree group: (E, Bbar, c, a) = side vectors, centred side midpoints, centroids and vector

@@ -27,9 +27,7 @@ def enclosed_volume(mesh, vertices=None):
     v = mesh.vertices if vertices is None else vertices
     x = v[mesh.face_vertices]
     y = v[mesh.face_vertices[mesh.corner_next]]
-    c = np.zeros((mesh.n_faces, 3))
-    np.add.at(c, mesh.corner_face, x)
-    c = (c / mesh.face_degree[:, None])[mesh.corner_face]
+    c = (mesh.sum_over(mesh.corner_face, x, mesh.n_faces) / mesh.face_degree[:, None])[mesh.corner_face]
     return float(np.einsum("cd,cd->", c, np.cross(x, y)) / 6.0)
 
 
@@ -38,9 +36,7 @@ def roughness(mesh, vertices=None):
     v = mesh.vertices if vertices is None else vertices
     e = mesh.edges
     deg = np.bincount(e.ravel(), minlength=mesh.n_vertices)
-    nb = np.zeros_like(v)
-    np.add.at(nb, e[:, 0], v[e[:, 1]])
-    np.add.at(nb, e[:, 1], v[e[:, 0]])
+    nb = mesh.sum_over(e.ravel(), v[e[:, ::-1].ravel()], mesh.n_vertices)
     h = np.linalg.norm(v[e[:, 1]] - v[e[:, 0]], axis=1).mean()
     return float(np.linalg.norm(v - nb / deg[:, None], axis=1).mean() / h)
 

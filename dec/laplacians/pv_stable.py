@@ -45,8 +45,7 @@ def gradient_jump_stiffness(mesh):
     """
     twin_all = mesh.corner_twin
     t = mesh.edge_vectors / mesh.edge_lengths[:, None]
-    nsum = np.zeros((mesh.n_edges, 3))
-    np.add.at(nsum, mesh.corner_edge, mesh.face_normals[mesh.corner_face])
+    nsum = mesh.sum_over(mesh.corner_edge, mesh.face_normals[mesh.corner_face], mesh.n_edges)
     nu = np.cross(t, nsum)
     nu /= np.maximum(np.linalg.norm(nu, axis=1), 1e-300)[:, None]
     area_sum = np.bincount(mesh.corner_edge, weights=mesh.face_areas[mesh.corner_face], minlength=mesh.n_edges)
