@@ -87,7 +87,7 @@ def _rescale_free(mesh, v, free, target):
 
 def mean_curvature_flow(vertices, faces, *, dt, iterations=1, laplacian=DEFAULT_LAPLACIAN, fixed=None,
                         fix_boundary=True, rebuild=True, preserve_volume=False, params=None,
-                        rtol=1e-8, progress=None):
+                        tol=1e-4, progress=None):
     """Implicit mean-curvature flow; returns the new (nV, 3) vertex positions (spec §6.1).
 
     ``dt`` is scale-free: the time step is tau = dt * hbar^2 with hbar the mean edge length of the
@@ -98,9 +98,10 @@ def mean_curvature_flow(vertices, faces, *, dt, iterations=1, laplacian=DEFAULT_
     indices of vertices that do not move, in addition to the boundary when ``fix_boundary``.
     ``rebuild``: rebuild L from the current positions every iteration (the paper's scheme); otherwise
     keep the L of the input. ``preserve_volume`` (closed meshes): after each step scale the free
-    vertices about their centroid to restore the enclosed volume. ``rtol``: relative residual of each
-    linear solve (1e-8 keeps the solver error below the float32 resolution Blender stores positions
-    in). ``progress(i, n)`` is called after each iteration. Unused vertices stay where they are.
+    vertices about their centroid to restore the enclosed volume. ``tol``: accuracy of each linear
+    solve in mean edge lengths (the RMS residual per vertex stops below tol * hbar: independent of
+    the object's size and of where it sits, unlike a residual relative to the positions).
+    ``progress(i, n)`` is called after each iteration. Unused vertices stay where they are.
     """
     if laplacian not in LAPLACIANS:
         raise ValueError(f"unknown Laplacian {laplacian!r}; choose one of {sorted(LAPLACIANS)}")
@@ -134,7 +135,7 @@ def mean_curvature_flow(vertices, faces, *, dt, iterations=1, laplacian=DEFAULT_
                 raise SmoothingError(f"iteration {it + 1}: the flow degenerated ({exc})") from exc
             L, M = entry(current, **(params or {}))
         try:
-            v = _step(L, M, v, tau, fi, bi, entry.symmetric, rtol)
+            v = _step(L, M, v, tau, fi, bi, entry.symmetric, tol * mesh.mean_edge_length)
         except SolverError as exc:
             raise SmoothingError(f"iteration {it + 1}: {exc}") from exc
         if preserve_volume:
@@ -147,7 +148,7 @@ def mean_curvature_flow(vertices, faces, *, dt, iterations=1, laplacian=DEFAULT_
     return out
 
 
-def _step(L, M, v, tau, fi, bi, symmetric, rtol):
+def _step(L, M, v, tau, fi, bi, symmetric, accuracy):
     L = sp.csr_matrix(L)
     mass = M.diagonal()
     K = sp.diags(mass) @ L if symmetric else L               # stiffness S = M L, or L itself
@@ -161,7 +162,9 @@ def _step(L, M, v, tau, fi, bi, symmetric, rtol):
     if K_fb is not None:
         rhs = rhs - tau * (K_fb @ v[bi])
     new = v.copy()
-    new[fi] = solve(A, rhs, spd=symmetric, rtol=rtol, x0=v[fi])
+    # RMS residual per row below `accuracy` (rows of the symmetric form carry the vertex mass)
+    atol = accuracy * np.sqrt(np.sum(diag ** 2))
+    new[fi] = solve(A, rhs, spd=symmetric, rtol=0.0, atol=atol, x0=v[fi])
     return new
 
 

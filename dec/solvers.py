@@ -25,12 +25,13 @@ class SolverError(RuntimeError):
     """A linear solve failed (singular system, no convergence, non-finite result)."""
 
 
-def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, maxiter=None, x0=None):
+def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None):
     """Solve A X = B for a sparse square A and B of shape (n,) or (n, k); returns X like B.
 
     ``spd``: A is symmetric positive definite (CG); otherwise BiCGSTAB. Both Jacobi-preconditioned,
-    stopping at ||A x - b|| <= rtol ||b||; on non-convergence falls back to SuperLU where feasible.
-    Raises SolverError when no method produces a finite solution within tolerance.
+    stopping per column at ||A x - b|| <= max(rtol ||b||, atol); on non-convergence falls back to
+    SuperLU where feasible. Raises SolverError when no method produces a finite solution within
+    tolerance.
     """
     A = sp.csr_matrix(A)
     B = np.asarray(B, dtype=np.float64)
@@ -51,13 +52,14 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, maxiter=None, x0=None):
         if not b.any():
             out[:, k] = 0.0
             continue
-        x, info = method(A, b, x0=None if X0 is None else X0[:, k], rtol=rtol, atol=0.0,
+        x, info = method(A, b, x0=None if X0 is None else X0[:, k], rtol=rtol, atol=atol,
                          maxiter=maxiter, M=jacobi)
-        if info != 0 or not np.isfinite(x).all() or _residual(A, x, b) > 10 * rtol:
+        tol = max(rtol, atol / np.linalg.norm(b))
+        if info != 0 or not np.isfinite(x).all() or _residual(A, x, b) > 10 * tol:
             failed.append(k)
         out[:, k] = x
     if failed:
-        out[:, failed] = _direct(A, cols[:, failed], rtol)
+        out[:, failed] = _direct(A, cols[:, failed], max(rtol, atol / np.linalg.norm(cols[:, failed], axis=0).min()))
     return out.reshape(B.shape)
 
 

@@ -83,9 +83,12 @@ def test_flow_fixes_boundary_and_pinned_and_keeps_a_plane_flat():
 
 def test_flow_is_scale_free():
     m = _noisy_sphere(seed=2)
-    a = dec.mean_curvature_flow(m, None, dt=1.0, iterations=2)
-    b = dec.mean_curvature_flow(m.with_vertices(m.vertices * 1e4), None, dt=1.0, iterations=2)
-    np.testing.assert_allclose(b / 1e4, a, atol=1e-8)
+    a = dec.mean_curvature_flow(m, None, dt=1.0, iterations=2, tol=1e-10)
+    b = dec.mean_curvature_flow(m.with_vertices(m.vertices * 1e4 + 3e5), None, dt=1.0, iterations=2, tol=1e-10)
+    np.testing.assert_allclose((b - 3e5) / 1e4, a, atol=1e-9)
+    # at the default solver accuracy (1e-4 mean edge lengths RMS) the result is as scale-free
+    c = dec.mean_curvature_flow(m.with_vertices(m.vertices * 1e-3 - 7.0), None, dt=1.0, iterations=2)
+    assert np.abs((c + 7.0) / 1e-3 - a).max() < 2e-3 * m.mean_edge_length
 
 
 def test_preserve_volume_and_degenerate_parameters():
@@ -107,7 +110,7 @@ def test_preserve_volume_and_degenerate_parameters():
 def test_rebuild_false_uses_the_input_laplacian():
     m = _noisy_sphere(seed=4)
     one = dec.mean_curvature_flow(m, None, dt=1.0, iterations=2, rebuild=False, laplacian="pv_stable",
-                                  rtol=1e-13)
+                                  tol=1e-10)
     L, _ = dec.LAPLACIANS["pv_stable"](m)
     import scipy.sparse as sp
     import scipy.sparse.linalg as sla
