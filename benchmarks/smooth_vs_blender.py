@@ -1,0 +1,209 @@
+"""DEC Smooth vs Blender's own implicit smoothing tools, side by side on the same noisy spheres.
+
+Meshes: default cube + Subdivision Surface (Simple) level 7 / 9, applied, vertices normalised to the
+unit sphere (98,306 / 1,572,866 vertices, closed, all quads), radial noise sigma 0.01 (seed 0), as in
+blender_notes §4. Tools: mesh.dec_smooth (1 iteration, time step 1, default Laplacian), the Laplacian
+Smooth modifier (lambda 1 and defaults) and mesh.vertices_smooth_laplacian (lambda 1). Blender tools
+run on the 1M mesh only when their 100k time, extrapolated by (n_B/n_A)^1.5, stays under 120 s.
+Prints a Markdown table and writes it to docs/bench_smooth.md.
+
+Run from the repository root:  .venv/bin/python benchmarks/smooth_vs_blender.py
+"""
+import atexit
+import datetime
+import importlib
+import os
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).absolute().parent.parent
+USER_DIR = tempfile.mkdtemp(prefix="dec_bench_user_")
+atexit.register(shutil.rmtree, USER_DIR, ignore_errors=True)
+os.environ["BLENDER_USER_RESOURCES"] = USER_DIR     # before bpy: keep ~/.config/blender untouched
+sys.path[:0] = [str(ROOT / "tools"), str(ROOT / "tests" / "bpy")]   # addon_loader: moving to tools/
+
+import bpy  # noqa: E402
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+from addon_loader import load_addon  # noqa: E402
+
+START = time.perf_counter()
+_addon = load_addon(ROOT)
+bm = importlib.import_module(_addon.__name__ + ".operators.blender_mesh")
+dec = importlib.import_module(_addon.__name__ + ".dec")
+
+MESHES = (("A", 7), ("B", 9))     # subdivision levels
+SIGMA, SEED = 0.01, 0
+DEC_REPEAT_A = 3                  # median of 3 for DEC Smooth on mesh A, 1 run otherwise
+BLENDER_LIMIT_S = 120.0
+
+
+def timed(fn):
+    t = time.perf_counter()
+    result = fn()
+    return time.perf_counter() - t, result
+
+
+def radial_stats(p):
+    """(radial RMS about the mean radius, mean radius)."""
+    r = np.linalg.norm(p, axis=1)
+    return float(r.std()), float(r.mean())
+
+
+def noisy_sphere(level):
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.mesh.primitive_cube_add()
+    ob = bpy.context.active_object
+    md = ob.modifiers.new("subdivision", 'SUBSURF')
+    md.subdivision_type, md.levels = 'SIMPLE', level
+    bpy.ops.object.modifier_apply(modifier=md.name)
+    p = bm.read_positions(ob.data)
+    r = 1.0 + SIGMA * np.random.default_rng(SEED).standard_normal((len(p), 1))
+    noisy = (p / np.linalg.norm(p, axis=1, keepdims=True) * r).astype(np.float32).astype(np.float64)
+    bm.write_positions(ob.data, noisy)
+    return ob, noisy
+
+
+def run_dec(ob, noisy, repeat):
+    """Median seconds of the whole operator call and of its pieces, and the result's stats."""
+    me, name = ob.data, dec.smoothing.DEFAULT_LAPLACIAN
+    runs = []
+    for _ in range(repeat):
+        bm.write_positions(me, noisy)
+        t_op, _ = timed(lambda: bpy.ops.mesh.dec_smooth(iterations=1, time_step=1.0))
+        stats = radial_stats(bm.read_positions(me))
+        bm.write_positions(me, noisy)
+        t_read, (p, (offsets, corners)) = timed(lambda: (bm.read_target_positions(ob), bm.read_faces(me)))
+        t_build, _ = timed(lambda: dec.LAPLACIANS[name](
+            dec.PolyMesh.from_csr(p, offsets, corners, drop_unused=True)))
+        t_flow, out = timed(lambda: dec.mean_curvature_flow(p, (offsets, corners), dt=1.0, iterations=1,
+                                                            laplacian=name))
+        t_write, _ = timed(lambda: bm.write_target_positions(ob, out))
+        runs.append((t_op, t_read, t_build, t_flow - t_build, t_write))
+    bm.write_positions(me, noisy)
+    return [statistics.median(col) for col in zip(*runs)], stats
+
+
+def run_modifier(ob, noisy, **settings):
+    bm.write_positions(ob.data, noisy)
+    t = time.perf_counter()
+    md = ob.modifiers.new("bench", 'LAPLACIANSMOOTH')
+    for key, value in settings.items():
+        setattr(md, key, value)
+    evaluated = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    p = bm.read_positions(evaluated.data)
+    seconds = time.perf_counter() - t
+    ob.modifiers.remove(md)
+    return seconds, radial_stats(p)
+
+
+def run_edit_op(ob, noisy):
+    bm.write_positions(ob.data, noisy)
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.mesh.select_all(action='SELECT')
+    seconds, _ = timed(lambda: bpy.ops.mesh.vertices_smooth_laplacian(
+        repeat=1, lambda_factor=1.0, preserve_volume=False))
+    bpy.ops.object.mode_set(mode='OBJECT')
+    stats = radial_stats(bm.read_positions(ob.data))
+    bm.write_positions(ob.data, noisy)
+    return seconds, stats
+
+
+BLENDER_TOOLS = (
+    ("Laplacian Smooth modifier: it 1, λ 1, normalized, no volume preservation",
+     lambda ob, p: run_modifier(ob, p, iterations=1, lambda_factor=1.0, use_normalized=True,
+                                use_volume_preserve=False)),
+    ("Laplacian Smooth modifier: defaults (it 1, λ 0.01, λ_border 0.01, normalized, preserve volume)",
+     lambda ob, p: run_modifier(ob, p)),
+    ("`mesh.vertices_smooth_laplacian`, edit mode, all selected: repeat 1, λ 1, no volume preservation",
+     run_edit_op),
+)
+
+
+def main():
+    rows, splits, first = [], [], {}
+    for label, level in MESHES:
+        t_build_mesh, (ob, noisy) = timed(lambda: noisy_sphere(level))
+        n = len(noisy)
+        mesh = f"{label}: {n:,} V"
+        print(f"mesh {mesh} built in {t_build_mesh:.1f} s", flush=True)
+        rows.append((mesh, "input (noisy)", None, None, radial_stats(noisy)))
+        repeat = DEC_REPEAT_A if label == "A" else 1
+        (t_op, *split), stats = run_dec(ob, noisy, repeat)
+        rows.append((mesh, f"**DEC Smooth** (`mesh.dec_smooth`, 1 iteration, time step 1; "
+                           f"{'median of 3' if repeat > 1 else '1 run'})", t_op, 1.0, stats))
+        splits.append((mesh, *split, t_op))
+        print(f"  DEC Smooth {t_op:.2f} s", flush=True)
+        for tool, fn in BLENDER_TOOLS:
+            if label == "A":
+                seconds, stats = fn(ob, noisy)
+                first[tool] = (n, seconds)
+            else:
+                n_a, t_a = first[tool]
+                guess = t_a * (n / n_a) ** 1.5
+                if guess >= BLENDER_LIMIT_S:
+                    rows.append((mesh, tool, f"skipped (extrapolated ~{guess:,.0f} s)", None, None))
+                    continue
+                seconds, stats = fn(ob, noisy)
+            rows.append((mesh, tool, seconds, seconds / t_op, stats))
+            print(f"  {tool}: {seconds:.2f} s", flush=True)
+
+    total = time.perf_counter() - START
+    text = report(rows, splits, total)
+    print(text)
+    (ROOT / "docs" / "bench_smooth.md").write_text(text)
+    print(f"written to docs/bench_smooth.md; whole run {total:.0f} s")
+
+
+def report(rows, splits, total):
+    def num(x, fmt):
+        return "–" if x is None else x if isinstance(x, str) else format(x, fmt)
+
+    lines = [
+        "# DEC Smooth vs Blender's Laplacian smoothing",
+        "",
+        f"Generated by `benchmarks/smooth_vs_blender.py` on {datetime.date.today().isoformat()} "
+        f"(headless bpy {bpy.app.version_string}, numpy {np.__version__}, scipy {scipy.__version__}, "
+        f"{os.cpu_count()}-core machine, no GPU; timings are noisy, ±50 %). Meshes: default cube + "
+        f"Subdivision Surface (Simple) level {' / '.join(f'{lv} ({m})' for m, lv in MESHES)}, applied, "
+        f"normalised to the unit sphere "
+        f"(closed, all quads), radial noise σ = {SIGMA} (seed {SEED}); every tool starts from the "
+        f"same noisy positions. DEC Smooth is timed around the whole operator call in Object Mode "
+        f"(read, build, solve, write; default Laplacian `{dec.smoothing.DEFAULT_LAPLACIAN}`, "
+        f"preserve volume off). The Laplacian Smooth modifier is timed from `modifiers.new` to "
+        f"`evaluated_depsgraph_get()` plus reading the evaluated positions; "
+        f"`mesh.vertices_smooth_laplacian` around the op call only (entering Edit Mode not "
+        f"included). Ratio = Blender tool time / DEC Smooth time. Radial RMS is the RMS of the "
+        f"vertex radius about its mean. On mesh B the Blender tools run only when their mesh-A "
+        f"time × (n_B/n_A)^1.5 is under {BLENDER_LIMIT_S:.0f} s. Median of {DEC_REPEAT_A} runs "
+        f"for DEC Smooth on mesh A, one run otherwise. Whole benchmark run: {total:.0f} s.",
+        "",
+        "| mesh | tool / settings | time (s) | ratio | radial RMS | mean radius |",
+        "|---|---|---|---|---|---|",
+    ]
+    for mesh, tool, seconds, ratio, stats in rows:
+        rms, radius = stats or (None, None)
+        lines.append(f"| {mesh} | {tool} | {num(seconds, '.3g')} | {num(ratio, '.3g')} "
+                     f"| {num(rms, '.5f')} | {num(radius, '.5f')} |")
+    lines += [
+        "",
+        "DEC Smooth split, measured separately by calling the pieces (seconds): read = "
+        "`read_target_positions` + `read_faces`; build L = `PolyMesh.from_csr` + `LAPLACIANS[name]`; "
+        "solve = the rest of `dec.mean_curvature_flow` (its total minus build L); write = "
+        "`write_target_positions`.",
+        "",
+        "| mesh | read | build L | solve | write | sum | operator call |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for mesh, *parts, t_op in splits:
+        cells = " | ".join(f"{x:.3f}" for x in (*parts, sum(parts), t_op))
+        lines.append(f"| {mesh} | {cells} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()
