@@ -36,5 +36,6 @@ class COOBuffer:
         self.cursor += k
 
     def tocsr(self):
+        """The CSR matrix of the entries added so far (duplicates summed)."""
         n = self.cursor
         return sp.csr_matrix((self.vals[:n], (self.rows[:n], self.cols[:n])), shape=self.shape)

@@ -19,14 +19,50 @@ class MeshError(ValueError):
     """Invalid mesh input; the message names the offending vertex, edge or face.
 
     Attributes for programs (e.g. to select the culprit in an editor), in the caller's numbering:
-    ``kind`` (a short tag such as "non_manifold", "orientation", "zero_area"), and ``faces``,
-    ``edge`` (a vertex pair) and ``vertex`` where they apply (None otherwise).
+    ``kind`` (a short tag such as "non_manifold", "orientation", "non_orientable", "zero_area"),
+    and ``faces`` (for "orientation": the faces to flip), ``edge`` (a vertex pair) and ``vertex``
+    where they apply (None otherwise).
     """
 
     def __init__(self, message, *, kind="invalid", faces=None, edge=None, vertex=None):
         super().__init__(message)
         self.kind, self.edge, self.vertex = kind, edge, vertex
         self.faces = None if faces is None else [int(f) for f in np.atleast_1d(faces)]
+
+
+def _count(n, noun):
+    """'1 face', '3 faces' (for error messages)."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
+def _flipped_faces(corner_face, order, start, count, sign, face, n_faces):
+    """Error path of the orientation check: the faces to flip so that the connected part (through
+    manifold edges) containing ``face`` is consistently oriented, as (the smaller of the two
+    classes of that part, size of the other one); None when the part is not orientable.
+
+    Two faces sharing an edge agree when they traverse it in opposite directions. The classes
+    come from the connected components of the "orientation double cover": one node per face and
+    winding, (f, kept) linked to (g, kept) when f and g agree and to (g, flipped) when they do not;
+    the part is orientable iff (f, kept) and (f, flipped) are in different components.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pair = np.flatnonzero(start)[count == 2]
+    c0, c1 = order[pair], order[pair + 1]
+    f, g = corner_face[c0], corner_face[c1]
+    disagree = (sign[c0] == sign[c1]).astype(np.int64)
+    rows = np.concatenate([f, f + n_faces])
+    cols = np.concatenate([g + n_faces * disagree, g + n_faces * (1 - disagree)])
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(2 * n_faces, 2 * n_faces))
+    _, label = connected_components(graph, directed=False)
+    kept, flipped = label[:n_faces], label[n_faces:]
+    if kept[face] == flipped[face]:
+        return None
+    same = np.flatnonzero(kept == kept[face])
+    other = np.flatnonzero(kept == flipped[face])
+    small, large = (same, other) if len(same) < len(other) else (other, same)
+    return [int(h) for h in small], len(large)
 
 
 class FaceGroup:
@@ -102,8 +138,9 @@ class PolyMesh:
 
     Validation raises :class:`MeshError` naming the first offending element: non-finite coordinates,
     faces with fewer than 3 vertices, out-of-range or repeated indices in a face, an edge shared by more
-    than 2 faces, two faces traversing an edge in the same direction (inconsistent orientation or a
-    duplicated face), faces of zero area, and vertices used by no face.
+    than 2 faces, duplicated faces, two faces traversing an edge in the same direction (inconsistent
+    orientation: the message names the faces to flip, or says that the surface is not orientable),
+    faces of zero area, and vertices used by no face.
 
     Unused vertices are rejected unless ``drop_unused=True``; then they are dropped and
     ``vertex_ids[i]`` gives the input index of vertex i (``scatter_vertices`` maps values back).
@@ -143,7 +180,7 @@ class PolyMesh:
         if small.size:
             f = int(small[0])
             raise MeshError(f"face {f} has {int(degree[f])} vertices; a face needs at least 3 "
-                            f"({small.size} such faces)", kind="small_face", faces=f)
+                            f"({_count(small.size, 'such face')})", kind="small_face", faces=f)
         out = (corner_verts < 0) | (corner_verts >= n_in)
         if out.any():
             c = int(np.flatnonzero(out)[0])
@@ -160,8 +197,8 @@ class PolyMesh:
             unused = np.flatnonzero(~used)
             if not drop_unused:
                 raise MeshError(f"vertex {int(unused[0])} is used by no face ({unused.size} unused "
-                                f"vertices); remove them or pass drop_unused=True", kind="unused_vertex",
-                                vertex=int(unused[0]))
+                                f"{'vertex' if unused.size == 1 else 'vertices'}); remove them or pass "
+                                f"drop_unused=True", kind="unused_vertex", vertex=int(unused[0]))
             remap = np.cumsum(used) - 1
             corner_verts = remap[corner_verts]
             self.vertex_ids = np.flatnonzero(used)
@@ -205,7 +242,8 @@ class PolyMesh:
             a, b = self._input_ids(edges[e])
             raise MeshError(f"edge {a}-{b} is shared by {int(count[e])} faces "
                             f"({', '.join(map(str, fs[:6]))}): the mesh is not manifold "
-                            f"({over.size} such edges)", kind="non_manifold", faces=fs, edge=(a, b))
+                            f"({_count(over.size, 'such edge')})", kind="non_manifold", faces=fs,
+                            edge=(a, b))
         sign = np.where(tail < head, 1.0, -1.0)
         # an interior edge must be traversed once in each direction
         sgn_sum = np.bincount(corner_edge, weights=sign, minlength=len(edges))
@@ -215,9 +253,25 @@ class PolyMesh:
             fs = np.unique(self.corner_face[corner_edge == e])
             self._raise_if_duplicated(fs)
             a, b = self._input_ids(edges[e])
-            raise MeshError(f"faces {fs[0]} and {fs[-1]} both traverse edge {a}-{b} "
-                            f"in the same direction: inconsistent orientation, or a duplicated face "
-                            f"({bad.size} such edges)", kind="orientation", faces=fs, edge=(a, b))
+            flipped = _flipped_faces(self.corner_face, order, start, count, sign, int(fs[0]), self.n_faces)
+            if flipped is None:
+                raise MeshError(f"faces {fs[0]} and {fs[-1]} both traverse edge {a}-{b} in the same "
+                                f"direction: inconsistent orientation that no flip can fix, because the "
+                                f"surface is not orientable (one-sided, like a Moebius strip; "
+                                f"{_count(bad.size, 'such edge')})",
+                                kind="non_orientable", faces=fs, edge=(a, b))
+            flipped, rest = flipped
+            if len(flipped) == 1:
+                which = (f"face {flipped[0]} is wound opposite to the other {_count(rest, 'face')} "
+                         f"of its part")
+            else:
+                listed = ", ".join(map(str, flipped[:6])) + (", ..." if len(flipped) > 6 else "")
+                which = (f"{len(flipped)} faces ({listed}) are wound opposite to the other "
+                         f"{_count(rest, 'face')} of their part")
+            raise MeshError(f"faces {fs[0]} and {fs[-1]} both traverse edge {a}-{b} in the same "
+                            f"direction: inconsistent orientation ({which}; "
+                            f"{_count(bad.size, 'such edge')})",
+                            kind="orientation", faces=flipped, edge=(a, b))
         self.edges = edges
         self.corner_edge = corner_edge
         self.corner_sign = sign
@@ -261,7 +315,8 @@ class PolyMesh:
                 row = s[int(rep[0])]
                 vtx = int(row[1:][row[1:] == row[:-1]][0])
                 raise MeshError(f"face {int(faces[rep[0]])} repeats vertex {vtx} "
-                                f"({rep.size} faces of degree {n} repeat a vertex)",
+                                f"({_count(rep.size, 'face')} of degree {n} "
+                                f"{'repeats' if rep.size == 1 else 'repeat'} a vertex)",
                                 kind="repeated_vertex", faces=faces[rep[0]], vertex=vtx)
 
     def _check_areas(self):
@@ -273,24 +328,28 @@ class PolyMesh:
         if bad.size:
             f = int(bad[0])
             raise MeshError(f"face {f} has zero area (degenerate or collinear vertices "
-                            f"{self._input_ids(self.face(f))}); {bad.size} such faces",
+                            f"{self._input_ids(self.face(f))}); {_count(bad.size, 'such face')}",
                             kind="zero_area", faces=f)
 
     # ------------------------------------------------------------------ topology
     @property
     def n_vertices(self):
+        """|V|."""
         return len(self.vertices)
 
     @property
     def n_edges(self):
+        """|E| (each undirected edge once)."""
         return len(self.edges)
 
     @property
     def n_faces(self):
+        """|F|."""
         return len(self.face_degree)
 
     @property
     def n_corners(self):
+        """Number of face corners (= half-edges), sum_f n_f."""
         return len(self.face_vertices)
 
     def face(self, f):
@@ -311,6 +370,7 @@ class PolyMesh:
 
     @cached_property
     def euler_characteristic(self):
+        """chi = |V| - |E| + |F|."""
         return self.n_vertices - self.n_edges + self.n_faces
 
     @cached_property
@@ -410,10 +470,12 @@ class PolyMesh:
 
     @cached_property
     def edge_midpoints(self):
+        """1/2 (x_a + x_b) per edge, (nE, 3)."""
         return 0.5 * (self.vertices[self.edges[:, 0]] + self.vertices[self.edges[:, 1]])
 
     @cached_property
     def mean_edge_length(self):
+        """hbar, the mean edge length: the length unit of scale-free parameters (e.g. smoothing dt)."""
         return float(self.edge_lengths.mean())
 
     def with_vertices(self, vertices):

@@ -120,6 +120,7 @@ class Case:
         self.name, self.k, self.compute, self.exact = name, k, compute, exact
 
     def errors(self, ops, mask=None):
+        """(Linf, L2) of this case on ops.mesh, optionally restricted to ``mask`` cells (spec §7.2)."""
         m = ops.mesh
         approx = self.compute(ops, m)
         exact = {0: deRham0, 1: deRham1, 2: deRham2}[self.k](m, self.exact)
@@ -193,6 +194,7 @@ def torus_Y(P):
 
 
 def torus_X(P):
+    """X = (-y, x, 0) = d/du, the rotation field about z."""
     x, y, _ = P.T
     return np.stack([-y, x, np.zeros_like(x)], axis=1)
 
