@@ -8,11 +8,12 @@ from .operators import DEC
 from .forms import deRham0, deRham1, deRham2, flat, sharp
 from .wedge import wedge, wedge_matrix
 from .hodge import face_star1_blocks, side_vectors
-from .laplacians import LAPLACIANS
+from .laplacians import LAPLACIANS, format_report_rows, laplacian_report
 from .solvers import SolverError
 from .smoothing import SmoothingError, enclosed_volume, mean_curvature_flow, roughness
 
 __all__ = ["PolyMesh", "MeshError", "FaceGroup", "DEC", "deRham0", "deRham1", "deRham2",
            "flat", "sharp", "wedge", "wedge_matrix", "face_star1_blocks", "side_vectors",
-           "LAPLACIANS", "SolverError", "SmoothingError", "mean_curvature_flow", "roughness",
+           "LAPLACIANS", "laplacian_report", "format_report_rows", "SolverError", "SmoothingError",
+           "mean_curvature_flow", "roughness",
            "enclosed_volume"]

@@ -54,17 +54,24 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
             continue
         x, info = method(A, b, x0=None if X0 is None else X0[:, k], rtol=rtol, atol=atol,
                          maxiter=maxiter, M=jacobi)
-        tol = max(rtol, atol / np.linalg.norm(b))
+        tol = _relative_tolerance(b, rtol, atol)
         if info != 0 or not np.isfinite(x).all() or _residual(A, x, b) > 10 * tol:
             failed.append(k)
         out[:, k] = x
     if failed:
-        out[:, failed] = _direct(A, cols[:, failed], max(rtol, atol / np.linalg.norm(cols[:, failed], axis=0).min()))
+        out[:, failed] = _direct(A, cols[:, failed], min(_relative_tolerance(cols[:, k], rtol, atol) for k in failed))
     return out.reshape(B.shape)
 
 
+def _relative_tolerance(b, rtol, atol):
+    """The relative residual that max(rtol ||b||, atol) allows for this right-hand side."""
+    bn = np.linalg.norm(b)
+    return max(rtol, atol / bn) if bn > 0 else np.inf
+
+
 def _residual(A, x, b):
-    return float(np.linalg.norm(A @ x - b) / np.linalg.norm(b))
+    r, bn = np.linalg.norm(A @ x - b), np.linalg.norm(b)
+    return float(r / bn) if bn > 0 else (0.0 if r == 0 else np.inf)
 
 
 def _direct(A, cols, rtol):

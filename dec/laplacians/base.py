@@ -66,3 +66,13 @@ def stiffness_from_inner_product(mesh, inner_of_group):
 def mass_inverse_times(mesh, S):
     """L = M0^-1 S with the lumped mass."""
     return (sp.diags(1.0 / mesh.vertex_areas) @ S).tocsr()
+
+
+def edge_weight_stiffness(mesh, w):
+    """S = sum_e w_e (1_a - 1_b)(1_a - 1_b)^T for edge weights w (nE,): S_ab = -w_e, rows sum to 0."""
+    a, b = mesh.edges[:, 0], mesh.edges[:, 1]
+    nv = mesh.n_vertices
+    rows = np.concatenate([a, b, a, b])
+    cols = np.concatenate([b, a, a, b])
+    vals = np.concatenate([-w, -w, w, w])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(nv, nv))
