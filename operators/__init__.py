@@ -2,14 +2,15 @@
 
 import bpy
 
-from . import smooth
+from . import laplacian_report, smooth
 
-classes = (smooth.MESH_OT_dec_smooth,)
+classes = (smooth.MESH_OT_dec_smooth, laplacian_report.MESH_OT_dec_laplacian_report)
 
 
 def register():
     # Rebuilt now rather than at import, so the Laplacian menu lists dec.LAPLACIANS as it is.
     smooth.define_smoothing_properties(smooth.MESH_OT_dec_smooth)
+    laplacian_report.MESH_OT_dec_laplacian_report.define_properties()
     for cls in classes:
         bpy.utils.register_class(cls)
 

@@ -8,7 +8,7 @@ with the .blend) and its button runs ``mesh.dec_smooth`` with them; after a run,
 
 import bpy
 
-from ..operators import smooth
+from ..operators import laplacian_report, smooth
 
 
 class DEC_PG_smooth_settings(bpy.types.PropertyGroup):
@@ -58,3 +58,7 @@ class VIEW3D_PT_dec_smooth(bpy.types.Panel):
         layout.separator()
         text = "Smooth Selected" if context.mode == 'EDIT_MESH' else "Smooth"
         smooth_button(layout.row(), context, text=text, icon='MOD_SMOOTH')
+        if context.mode == 'OBJECT':
+            op = layout.operator(laplacian_report.MESH_OT_dec_laplacian_report.bl_idname, text="Laplacian Report",
+                                 icon='TEXT')
+            op.laplacian = context.scene.dec_smooth_settings.laplacian

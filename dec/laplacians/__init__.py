@@ -13,6 +13,7 @@ Entries: pv, pv_stable, aw11, degoes20, bunge20, cotan, umbrella, scale_umbrella
 from .base import Laplacian, register, LAPLACIANS  # noqa: F401
 from . import pv, pv_stable, aw11  # noqa: F401  (modules register their entries on import)
 from . import degoes20, bunge20, cotan, umbrella, scale_umbrella, mean_value  # noqa: F401
-from .report import format_report_rows, laplacian_report
+from .report import format_report_rows, laplacian_report, spurious_null_mode
 
-__all__ = ["LAPLACIANS", "Laplacian", "register", "laplacian_report", "format_report_rows"]
+__all__ = ["LAPLACIANS", "Laplacian", "register", "laplacian_report", "format_report_rows",
+           "spurious_null_mode"]

@@ -205,6 +205,29 @@ def _kernel(mesh, L, S, mass, components, symmetric, dense):
             "kernel_method": method}
 
 
+def spurious_null_mode(mesh, name, *, dense_limit=DENSE_LIMIT, **params):
+    """The null mode of ``LAPLACIANS[name]`` farthest from the trivial ones, normalised to max |u| = 1,
+    or None when there is no spurious null mode (or the mesh has more than ``dense_limit`` vertices).
+
+    Kernel basis K from the dense SVD (singular values < KERNEL_RTOL x max); u = K c with c the unit
+    vector minimising ||Q^T K c||, Q the orthonormal basis of the per-component constants and the
+    coordinate functions; u counts as spurious when that residual is below 1/2 (mostly outside span Q).
+    """
+    if mesh.n_vertices > dense_limit:
+        return None
+    L = sp.csr_matrix(LAPLACIANS[name](mesh, **params)[0], dtype=np.float64).toarray()
+    _, s, vt = sla.svd(L)
+    K = vt[s < KERNEL_RTOL * s[0]].T
+    if K.shape[1] == 0:
+        return None
+    _, sig, wt = sla.svd(_affine_basis(mesh).T @ K)
+    sig = np.concatenate([sig, np.zeros(K.shape[1] - len(sig))])          # more modes than trivial ones
+    if sig[-1] >= 0.5:
+        return None
+    u = K @ wt[-1]
+    return u / np.abs(u).max()
+
+
 # ---------------------------------------------------------------------------------------- table
 def _fmt(x):
     if x is None:

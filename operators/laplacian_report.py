@@ -1,0 +1,94 @@
+"""DEC Laplacian Report: the "No free lunch" properties of a registry Laplacian on the active mesh.
+
+Thin glue: read the active mesh (blender_mesh) -> ``dec.laplacian_report`` -> write a text
+data-block ("DEC Laplacian Report", a Markdown table, replaced on each run), an INFO summary and,
+optionally, the lowest spurious null mode as the FLOAT point attribute ``dec_null_mode`` so it can be
+seen in the viewport (Attribute view / a material's Attribute node). Nothing else of the mesh changes.
+"""
+
+import time
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty
+
+from .. import dec
+from . import blender_mesh
+from .smooth import laplacian_enum_items
+
+TEXT_NAME = "DEC Laplacian Report"
+NULL_MODE_ATTRIBUTE = "dec_null_mode"
+
+
+def _summary(rep):
+    lin = "n/a (not planar)" if rep["lin"] is None else ("holds" if rep["lin"] < 1e-10 else f"{rep['lin']:.1e}")
+    kernel = rep["kernel_dim"]
+    kernel = "not computed" if kernel is None else f"{kernel} spurious null mode{'s' * (kernel != 1)}"
+    return (f"{rep['label']}: SYM {rep['sym']:.1e}, LIN {lin}, POS {100 * rep['pos']:.0f} % wrong-sign weights, "
+            f"PSD min/max {rep['psd'] if rep['psd'] is None else format(rep['psd'], '.1e')}, "
+            f"stencil {rep['loc']['rings']} rings ({rep['loc']['max_nnz']} entries), {kernel}")
+
+
+class MESH_OT_dec_laplacian_report(bpy.types.Operator):
+    """Measure the properties of a discrete Laplacian (symmetry, locality, linear precision, \
+positive weights, definiteness, spurious null modes) on the active mesh and write a report"""
+
+    bl_idname = "mesh.dec_laplacian_report"
+    bl_label = "DEC Laplacian Report"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    __annotations__ = {}
+
+    @classmethod
+    def define_properties(cls):
+        """Attach the properties at register time, so the enum lists the registry as it is then."""
+        cls.__annotations__ = {
+            "laplacian": EnumProperty(name="Laplacian", items=laplacian_enum_items(),
+                                      default=dec.smoothing.DEFAULT_LAPLACIAN,
+                                      description="Registry Laplacian to measure"),
+            "store_null_mode": BoolProperty(
+                name="Store Null Mode", default=True,
+                description=f"Write the lowest spurious null mode (if any) to the point attribute "
+                            f"'{NULL_MODE_ATTRIBUTE}' (meshes up to 3000 vertices)"),
+        }
+
+    @classmethod
+    def poll(cls, context):
+        ob = context.active_object
+        if ob is None or ob.type != 'MESH':
+            cls.poll_message_set("Needs an active mesh object")
+            return False
+        if context.mode != 'OBJECT':
+            cls.poll_message_set("Works in Object Mode")
+            return False
+        return True
+
+    def execute(self, context):
+        ob = context.active_object
+        me = ob.data
+        if not me.polygons:
+            self.report({'ERROR'}, f"{ob.name}: the mesh has no faces")
+            return {'CANCELLED'}
+        start = time.perf_counter()
+        try:
+            mesh = dec.PolyMesh.from_csr(blender_mesh.read_positions(me), *blender_mesh.read_faces(me),
+                                         drop_unused=True)
+            rep = dec.laplacian_report(mesh, self.laplacian)
+            mode = dec.laplacians.spurious_null_mode(mesh, self.laplacian) if self.store_null_mode else None
+        except (dec.MeshError, dec.SolverError, ValueError) as exc:
+            self.report({'ERROR'}, f"{ob.name}: cannot measure this mesh: {exc}")
+            return {'CANCELLED'}
+        rep["mesh"] = ob.name
+        text = bpy.data.texts.get(TEXT_NAME) or bpy.data.texts.new(TEXT_NAME)
+        text.clear()
+        text.write(f"# {TEXT_NAME}: {ob.name} ({mesh.n_vertices} vertices, {mesh.n_faces} faces)\n\n"
+                   + "\n".join(dec.format_report_rows([rep])) + "\n\n"
+                   + f"{dec.LAPLACIANS[self.laplacian].description}\n")
+        if mode is not None:
+            blender_mesh.write_point_float_attribute(me, NULL_MODE_ATTRIBUTE, mesh.scatter_vertices(mode))
+        elif self.store_null_mode and NULL_MODE_ATTRIBUTE in me.attributes:
+            me.attributes.remove(me.attributes[NULL_MODE_ATTRIBUTE])   # a stale mode would mislead
+        stored = f"; null mode stored in '{NULL_MODE_ATTRIBUTE}'" if mode is not None else ""
+        self.report({'INFO'}, f"{ob.name}: {_summary(rep)} ({time.perf_counter() - start:.2f} s; "
+                              f"report in text '{TEXT_NAME}'{stored})")
+        return {'FINISHED'}

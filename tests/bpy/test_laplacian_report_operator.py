@@ -1,0 +1,79 @@
+"""mesh.dec_laplacian_report: text report, INFO line, the spurious null mode as a point attribute."""
+import numpy as np
+import pytest
+
+import dec
+from dec.laplacians import spurious_null_mode
+
+
+@pytest.fixture
+def grid(addon):
+    import bpy
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=7, y_subdivisions=7, size=2.0)   # 8 x 8 vertices, quads
+    return bpy.context.active_object
+
+
+def _mode_attribute(me):
+    a = me.attributes["dec_null_mode"]
+    out = np.empty(len(me.vertices), dtype=np.float32)
+    a.data.foreach_get("value", out)
+    return out
+
+
+def _positions(me):
+    out = np.empty(3 * len(me.vertices), dtype=np.float32)
+    me.attributes["position"].data.foreach_get("vector", out)
+    return out.reshape(-1, 3)
+
+
+def test_pv_report_finds_and_stores_the_hourglass_mode(grid):
+    import bpy
+    me = grid.data
+    before = _positions(me).copy()
+    assert bpy.ops.mesh.dec_laplacian_report(laplacian="pv") == {'FINISHED'}
+    text = bpy.data.texts["DEC Laplacian Report"].as_string()
+    assert "| pv" in text or "PV (paper)" in text
+    assert "Ptáčková" in text
+    mode = _mode_attribute(me)
+    # the stored mode is in the kernel of PV's Delta_0 on this mesh and is not trivial
+    offsets = np.empty(len(me.polygons), dtype=np.int32)
+    me.polygons.foreach_get("loop_start", offsets)
+    corners = np.empty(len(me.loops), dtype=np.int32)
+    me.attributes[".corner_vert"].data.foreach_get("value", corners)
+    m = dec.PolyMesh.from_csr(before.astype(np.float64), offsets, corners)
+    L, _ = dec.LAPLACIANS["pv"](m)
+    assert np.abs(L @ mode.astype(np.float64)).max() < 1e-5 * abs(L).sum(axis=1).max()
+    assert np.abs(mode).max() == pytest.approx(1.0) and np.std(mode) > 0.1
+    np.testing.assert_array_equal(_positions(me), before)                  # nothing else changed
+
+
+def test_stable_report_has_no_null_mode_and_removes_a_stale_one(grid):
+    import bpy
+    me = grid.data
+    bpy.ops.mesh.dec_laplacian_report(laplacian="pv")
+    assert "dec_null_mode" in me.attributes
+    assert bpy.ops.mesh.dec_laplacian_report(laplacian="pv_stable") == {'FINISHED'}
+    assert "dec_null_mode" not in me.attributes
+    assert "Report" in bpy.data.texts["DEC Laplacian Report"].as_string()
+
+
+def test_every_registry_entry_is_offered(addon):
+    import bpy
+    items = bpy.ops.mesh.dec_laplacian_report.get_rna_type().properties["laplacian"].enum_items
+    assert {i.identifier for i in items} == set(dec.LAPLACIANS)
+
+
+def test_poll_needs_a_mesh(addon):
+    import bpy
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert not bpy.ops.mesh.dec_laplacian_report.poll()
+
+
+def test_null_mode_helper_on_hexagons():
+    from dec import primitives as P
+    m = P.hexquad(8, jitter=0.0)
+    u = spurious_null_mode(m, "pv")
+    L, _ = dec.LAPLACIANS["pv"](m)
+    assert u is not None and np.abs(L @ u).max() < 1e-9 * abs(L).sum(axis=1).max()
+    assert spurious_null_mode(m, "aw11") is None
