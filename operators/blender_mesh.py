@@ -130,6 +130,21 @@ def write_positions(me, positions):
     me.update()
 
 
+def write_point_float_attribute(me, name, values):
+    """Create or overwrite the FLOAT point attribute ``name`` with ``values`` (nV,); returns its name.
+
+    An existing attribute of another type or domain under that name is replaced; Blender renames a
+    new attribute on a clash with a reserved name, so the returned name is the one to use.
+    """
+    old = me.attributes.get(name)
+    if old is not None and (old.data_type != 'FLOAT' or old.domain != 'POINT'):
+        me.attributes.remove(old)
+        old = None
+    attr = old or me.attributes.new(name=name, type='FLOAT', domain='POINT')
+    attr.data.foreach_set("value", np.ascontiguousarray(values, dtype=np.float32))
+    return attr.name
+
+
 def write_shape_key(key_block, positions):
     flat = np.ascontiguousarray(positions, dtype=np.float32).ravel()
     key_block.points.foreach_set("co", flat)
@@ -221,7 +236,9 @@ def snapshot_diff(before, after, ignore_attributes=(), ignore_shape_keys=(), ign
 
     def differ(a, b):
         if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-            return not (np.shape(a) == np.shape(b) and np.array_equal(a, b))
+            # NaN equals NaN here: a mesh holding NaN coordinates is unchanged when it still does.
+            nan = all(isinstance(x, np.ndarray) and x.dtype.kind == "f" for x in (a, b))
+            return not (np.shape(a) == np.shape(b) and np.array_equal(a, b, equal_nan=nan))
         if isinstance(a, tuple) and isinstance(b, tuple) and len(a) == len(b):
             return any(differ(x, y) for x, y in zip(a, b))
         if isinstance(a, dict) and isinstance(b, dict):
