@@ -42,7 +42,7 @@ def star2_matrix(mesh):
     return (sp.diags(1.0 / mesh.vertex_areas) @ face_vertex_average(mesh).T).tocsr()
 
 
-def _assemble_side_blocks(mesh, blocks_of_group, row_weight=None):
+def assemble_side_blocks(mesh, blocks_of_group, row_weight=None):
     """Sum_f P_f^T B_f P_f over faces for per-face (n x n) blocks on side values, as an E x E matrix.
 
     P_f is the signed n x E selection alpha_f = P_f alpha; rows may be weighted per edge.
@@ -59,7 +59,7 @@ def _assemble_side_blocks(mesh, blocks_of_group, row_weight=None):
 
 def star1_matrix(mesh):
     """S1 = sum_f diag(1/m) P_f^T K_f P_f, E x E (spec §3.3): the average of the adjacent faces' stars."""
-    return _assemble_side_blocks(mesh, lambda g, sl: face_star1_blocks(mesh, g, sl),
+    return assemble_side_blocks(mesh, lambda g, sl: face_star1_blocks(mesh, g, sl),
                                  row_weight=1.0 / mesh.edge_face_count)
 
 
@@ -77,5 +77,5 @@ def inner_product_matrix(mesh, k):
         def blocks(g, sl):
             b = side_vectors(mesh, g)[1][sl]
             return np.matmul(b, b.transpose(0, 2, 1)) / mesh.face_areas[g.faces[sl]][:, None, None]
-        return _assemble_side_blocks(mesh, blocks)
+        return assemble_side_blocks(mesh, blocks)
     raise ValueError(f"inner products exist for k = 0, 1, 2, not {k}")

@@ -1,6 +1,7 @@
 """Alexa & Wardetzky 2011 polygon Laplacian (spec §9.1)."""
 import numpy as np
 
+from ..hodge import assemble_side_blocks
 from .base import lumped_mass, mass_inverse_times, register, stiffness_from_inner_product
 from .polygon import kernel_projector, projected_side_vectors
 
@@ -13,6 +14,11 @@ def aw11_inner_product(mesh, g, lam, sl=slice(None)):
     if lam:
         m = m + lam * kernel_projector(projected_side_vectors(mesh, g, sl), mesh.face_normals[g.faces[sl]])
     return m
+
+
+def aw11_one_form_inner_product(mesh, lam=1.0):
+    """The E x E Gram matrix sum_f P_f^T M_f P_f of AW11's 1-form inner product (SPD for lam > 0)."""
+    return assemble_side_blocks(mesh, lambda g, sl: aw11_inner_product(mesh, g, lam, sl))
 
 
 @register("aw11", symmetric=True, params={"lam": 1.0}, label="Alexa–Wardetzky 2011",
