@@ -102,31 +102,37 @@ def cyclic_shift(a, k=1):
 
 
 def _as_vertices(vertices):
-    v = np.asarray(vertices, dtype=np.float64)
+    try:
+        v = np.asarray(vertices, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(f"vertices must be an (n, 3) array of coordinates ({exc})", kind="shape") from None
     if v.ndim != 2 or v.shape[1] != 3:
         raise MeshError(f"vertices must be an (n, 3) array of coordinates, got shape {v.shape}", kind="shape")
     bad = ~np.isfinite(v).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise MeshError(f"vertex {i} has a non-finite coordinate {tuple(v[i])} "
-                        f"({int(bad.sum())} such vertices)", kind="non_finite", vertex=i)
+                        f"({int(bad.sum())} such {'vertex' if bad.sum() == 1 else 'vertices'})",
+                        kind="non_finite", vertex=i)
     return np.ascontiguousarray(v)
 
 
 def _faces_to_csr(faces):
-    if isinstance(faces, np.ndarray) and faces.ndim == 2:
+    if isinstance(faces, np.ndarray) and faces.ndim == 2 and faces.shape[1] > 0:
         m, n = faces.shape
         if not np.issubdtype(faces.dtype, np.integer):
             raise MeshError(f"face indices must be integers, got dtype {faces.dtype}")
         return np.arange(0, m * n + 1, n, dtype=np.int64), faces.astype(np.int64).ravel()
-    faces = list(faces)
-    lengths = np.fromiter((len(f) for f in faces), dtype=np.int64, count=len(faces))
+    try:
+        faces = list(faces)
+        lengths = np.fromiter((len(f) for f in faces), dtype=np.int64, count=len(faces))
+        arr = np.asarray([i for f in faces for i in f])
+    except (TypeError, ValueError) as exc:     # not a sequence of sequences, or ragged items
+        raise MeshError(f"faces must be a sequence of vertex index sequences ({exc})", kind="shape") from None
+    if arr.ndim != 1 or (arr.size and not np.issubdtype(arr.dtype, np.integer)):
+        raise MeshError(f"face indices must be integers, got {arr.dtype} values of shape {arr.shape}")
     offsets = np.zeros(len(faces) + 1, dtype=np.int64)
     np.cumsum(lengths, out=offsets[1:])
-    flat = [i for f in faces for i in f]
-    arr = np.asarray(flat)
-    if arr.size and not np.issubdtype(arr.dtype, np.integer):
-        raise MeshError(f"face indices must be integers, got {arr.dtype} values")
     return offsets, arr.astype(np.int64)
 
 
@@ -157,10 +163,15 @@ class PolyMesh:
 
         ``face_offsets`` may have nF entries (Blender's ``loop_start``) or nF + 1 (with the total).
         """
-        fv = np.asarray(face_vertices)
+        try:
+            fv, off = np.asarray(face_vertices), np.asarray(face_offsets)
+        except (TypeError, ValueError) as exc:     # ragged input
+            raise MeshError(f"face offsets and vertices must be integer arrays ({exc})", kind="shape") from None
         if fv.size and not np.issubdtype(fv.dtype, np.integer):
             raise MeshError(f"face indices must be integers, got dtype {fv.dtype}")
-        off = np.asarray(face_offsets, dtype=np.int64).ravel()
+        if off.size and not np.issubdtype(off.dtype, np.integer):
+            raise MeshError(f"face offsets must be integers, got dtype {off.dtype}")
+        off = off.astype(np.int64).ravel()
         if off.size == 0 or off[-1] != fv.size:
             off = np.append(off, fv.size)
         if off[0] != 0 or np.any(np.diff(off) < 0):

@@ -15,8 +15,12 @@ relies on, and why:
 * Preserve Volume needs a closed surface; an open mesh is smoothed without it and a warning
   says so (one open object must not block a multi-object run).
 * All-or-nothing: every object is computed first and written only when all succeeded, so a
-  failure (reported as an ERROR naming the object and the offending face/edge/vertex) leaves
-  every mesh exactly as it was.
+  failure (reported as an ERROR naming the object and the offending face/edge/vertex, with where
+  in Blender to fix it) leaves every mesh exactly as it was.
+* Messy input (issue 7; docs/robustness.md lists every case): loose vertices and loose edges are
+  left alone, each connected part is smoothed, a mesh whose every vertex is fixed gets a WARNING.
+  A result is written only when it is finite, did not blow up (an unstable step) and has no face
+  that collapses once stored in single precision; otherwise the run is an ERROR.
 """
 
 import time
@@ -32,15 +36,43 @@ from . import blender_mesh
 #: Vertices at or above this weight in the pin group do not move.
 PIN_WEIGHT_THRESHOLD = 0.5
 
-#: Where in Blender to fix the mesh problems the core reports (matched in its MeshError text; an
-#: unmatched message simply gets no hint).
-MESH_ERROR_HINTS = (
-    ("orientation", "Mesh > Normals > Recalculate Outside fixes flipped faces"),
-    ("not manifold", "Select > Select All by Trait > Non Manifold finds the offending edges"),
-    ("zero area", "Mesh > Clean Up > Degenerate Dissolve removes degenerate faces"),
-    ("repeats vertex", "Mesh > Clean Up > Merge by Distance may fix it"),
-    ("(a duplicated face)", "delete one of the two faces in Edit Mode"),
-)
+#: Faces with a repeated vertex, with fewer than 3 vertices or with out-of-range indices come only
+#: from scripts and importers (Blender's modelling tools, Merge by Distance and Degenerate Dissolve
+#: neither make nor fix them; checked headless): only Mesh.validate() repairs them, by deleting them.
+_INVALID_DATA_HINT = ("The mesh data is invalid; C.object.data.validate() in the Python Console "
+                      "deletes such faces")
+
+#: What DEC Smooth needs and where in Blender to fix it, per ``MeshError.kind`` of the core (a kind
+#: without an entry simply gets no hint). Indices in the messages are Blender's own: the
+#: Spreadsheet editor lists vertices and faces by index.
+MESH_ERROR_HINTS = {
+    "non_manifold": "DEC Smooth needs a manifold surface; "
+                    "Select > Select All by Trait > Non Manifold shows the edge",
+    "orientation": "Mesh > Normals > Recalculate Outside fixes flipped faces",
+    "non_orientable": "DEC Smooth needs a two-sided surface; cut it open along an edge path across "
+                      "the strip (Edge > Edge Split)",
+    "zero_area": "Mesh > Clean Up > Degenerate Dissolve removes degenerate faces",
+    "repeated_vertex": _INVALID_DATA_HINT,
+    "duplicate_face": "Delete one of the two faces in Edit Mode "
+                      "(Select > Select All by Trait > Interior Faces finds them)",
+    "non_finite": "The Spreadsheet editor shows the vertex positions by index",
+    "small_face": _INVALID_DATA_HINT,
+    "index_range": _INVALID_DATA_HINT,
+}
+
+#: The most iterations the operator runs (the property's hard maximum; Blender clamps larger
+#: requests). An implicit step of Time Step 1 diffuses about one edge length, so 1,000 steps have
+#: long reached the steady state (or collapsed the mesh); measured 2.5 ms per step on a 16-vertex
+#: grid (about 1 s per step at 100k vertices).
+MAX_ITERATIONS = 1000
+
+#: A result farther than this from the input's bounding-box centre, in units of the input's own
+#: radius about that centre, means the flow was unstable (mean-curvature flow shrinks a surface;
+#: Preserve Volume re-inflates it by at most about 1.24 x for a cube turning into a sphere).
+MAX_GROWTH = 2.0
+
+#: A result smaller than this fraction of the input's size gets a warning (it was still written).
+SHRINK_WARNING = 0.01
 
 #: Name given to the shape key that Output "New Shape Key" creates (Blender adds .001, ... on clashes).
 SHAPE_KEY_NAME = "DEC Smooth"
@@ -66,8 +98,9 @@ def smoothing_properties():
             description="Implicit time step, relative to the mean edge length squared "
                         "(scale-free: 1 diffuses about one edge length per iteration at any object size)"),
         "iterations": IntProperty(
-            name="Iterations", default=3, min=0, soft_max=100,
-            description="Number of implicit smoothing steps"),
+            name="Iterations", default=3, min=0, max=MAX_ITERATIONS, soft_max=100,
+            description=f"Number of implicit smoothing steps (at most {MAX_ITERATIONS}; for a "
+                        f"stronger effect raise the Time Step)"),
         "fix_boundary": BoolProperty(
             name="Fix Boundary", default=True,
             description="Keep the vertices on open boundaries where they are"),
@@ -147,9 +180,9 @@ def target_objects(context):
 class _Job:
     """One object's smoothing problem: the input arrays, then the result."""
 
-    def __init__(self, ob, positions, faces, fixed, preserve_volume):
-        self.ob, self.positions, self.faces = ob, positions, faces
-        self.fixed, self.preserve_volume = fixed, preserve_volume
+    def __init__(self, ob, positions, faces, fixed):
+        self.ob, self.positions, self.faces, self.fixed = ob, positions, faces, fixed
+        self.mesh = None          # the validated dec.PolyMesh
         self.result = None
 
 
@@ -197,14 +230,18 @@ In Edit Mode only the selected vertices move"""
         jobs = [job for job in (self._prepare(ob, in_edit_mode) for ob in objects) if job is not None]
         if not jobs:
             return {'CANCELLED'}     # the reasons were reported by _prepare
-        if not self._compute(context, jobs):
+        ok, jobs = self._compute(context, jobs)
+        if not ok:
             return {'CANCELLED'}
+        if not jobs:
+            return {'CANCELLED'}     # nothing could move; the reasons were reported by _compute
+        summary = self._summary(jobs, time.perf_counter() - start)   # before any write
         for job in jobs:
             if self.output == 'SHAPE_KEY':
                 blender_mesh.add_shape_key(job.ob, SHAPE_KEY_NAME, job.result)
             else:
                 blender_mesh.write_target_positions(job.ob, job.result)
-        self._report_summary(jobs, time.perf_counter() - start)
+        self.report({'INFO'}, summary)
         return {'FINISHED'}
 
     def _prepare(self, ob, in_edit_mode):
@@ -217,7 +254,8 @@ In Edit Mode only the selected vertices move"""
         if in_edit_mode:
             selected = blender_mesh.read_vertex_selection(me)
             if not selected.any():
-                self.report({'WARNING'}, f"{ob.name}: nothing selected")
+                self.report({'WARNING'}, f"{ob.name}: nothing selected; select the vertices to "
+                                         f"smooth (or smooth the whole mesh in Object Mode)")
                 return None
             fixed |= ~selected
         if self.pin_group:
@@ -226,16 +264,11 @@ In Edit Mode only the selected vertices move"""
                 self.report({'WARNING'}, f"{ob.name}: no vertex group '{self.pin_group}', nothing pinned")
             else:
                 fixed |= weights >= PIN_WEIGHT_THRESHOLD
-        preserve_volume = self.preserve_volume
-        if preserve_volume and blender_mesh.has_boundary(me):
-            self.report({'WARNING'}, f"{ob.name}: Preserve Volume needs a closed mesh; "
-                                     f"this one is open, smoothed without it")
-            preserve_volume = False
-        return _Job(ob, blender_mesh.read_target_positions(ob), blender_mesh.read_faces(me),
-                    fixed, preserve_volume)
+        return _Job(ob, blender_mesh.read_target_positions(ob), blender_mesh.read_faces(me), fixed)
 
     def _compute(self, context, jobs):
-        """Run the flow on every job; False (after an ERROR report) when one failed."""
+        """Validate and run the flow on every job: (False, _) after an ERROR report when one failed,
+        else (True, the jobs that have something to move; the others got a WARNING)."""
         wm = context.window_manager
         total = max(1, self.iterations * len(jobs))
         wm.progress_begin(0, total)
@@ -243,40 +276,111 @@ In Edit Mode only the selected vertices move"""
             for index, job in enumerate(jobs):
                 done_before = index * self.iterations
                 try:
-                    job.result = dec.mean_curvature_flow(
-                        job.positions, job.faces, dt=self.time_step, iterations=self.iterations,
-                        laplacian=self.laplacian, fixed=job.fixed, fix_boundary=self.fix_boundary,
-                        rebuild=self.rebuild, preserve_volume=job.preserve_volume,
-                        progress=lambda i, n, base=done_before: wm.progress_update(base + i))
+                    job.mesh = dec.PolyMesh.from_csr(job.positions, *job.faces, drop_unused=True)
+                    if not self._check_movable(job):
+                        continue
+                    preserve_volume = self.preserve_volume
+                    if preserve_volume and job.mesh.boundary_edges.any():
+                        self.report({'WARNING'}, f"{job.ob.name}: Preserve Volume needs a closed mesh; "
+                                                 f"this one is open, smoothed without it")
+                        preserve_volume = False
+                    # Unused (loose) vertices are not part of the flow and keep their positions.
+                    # Non-finite values are caught and reported (core and _check_result), so numpy's
+                    # floating-point warnings would only be console noise.
+                    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+                        flow = dec.mean_curvature_flow(
+                            job.mesh, None, dt=self.time_step, iterations=self.iterations,
+                            laplacian=self.laplacian, fixed=job.fixed, fix_boundary=self.fix_boundary,
+                            rebuild=self.rebuild, preserve_volume=preserve_volume,
+                            progress=lambda i, n, base=done_before: wm.progress_update(base + i))
+                        self._check_result(job, flow)
+                    job.result = job.positions.copy()
+                    job.result[job.mesh.vertex_ids] = flow[job.mesh.vertex_ids]
                 except dec.MeshError as exc:
-                    hint = next((h for key, h in MESH_ERROR_HINTS if key in str(exc)), None)
+                    hint = MESH_ERROR_HINTS.get(exc.kind)
                     self.report({'ERROR'}, f"{job.ob.name}: cannot smooth this mesh: {exc}"
                                            + (f". {hint}" if hint else ""))
-                    return False
+                    return False, []
                 except (dec.SmoothingError, dec.SolverError) as exc:
-                    self.report({'ERROR'}, f"{job.ob.name}: smoothing failed ({exc}); "
-                                           f"try a smaller Time Step or fewer Iterations")
-                    return False
+                    self.report({'ERROR'}, self._failure_message(job, exc))
+                    return False, []
                 except ValueError as exc:
                     self.report({'ERROR'}, f"{job.ob.name}: {exc}")
-                    return False
+                    return False, []
                 except Exception as exc:      # a bug: explain in the UI, keep the trace on the console
                     traceback.print_exc()
                     self.report({'ERROR'}, f"{job.ob.name}: internal error, nothing was changed "
                                            f"({type(exc).__name__}: {exc})")
-                    return False
+                    return False, []
         finally:
             wm.progress_end()
-        return True
+        return True, [job for job in jobs if job.result is not None]
 
-    def _report_summary(self, jobs, seconds):
-        """INFO: what was done, and how far vertices moved in units of the mesh's mean edge length."""
+    def _failure_message(self, job, exc):
+        """The ERROR text for a failed flow: coincident vertices when there are (some Laplacians
+        divide by edge lengths), else the solver's reason and what to try."""
+        mesh = job.mesh
+        short = np.flatnonzero(mesh.edge_lengths <= 1e-9 * mesh.mean_edge_length)
+        if short.size:
+            a, b = (int(i) for i in mesh.vertex_ids[mesh.edges[short[0]]])
+            label = dec.LAPLACIANS[self.laplacian].label
+            return (f"{job.ob.name}: cannot smooth this mesh: edge {a}-{b} has zero length (vertices {a} "
+                    f"and {b} coincide; {short.size} such edge{'s' * (short.size != 1)}), which the "
+                    f"{label} Laplacian cannot handle ({exc}). Mesh > Clean Up > Merge by Distance "
+                    f"merges them")
+        advice = "try a smaller Time Step or fewer Iterations"
+        if self.laplacian == "pv" and "pv_stable" in dec.LAPLACIANS:
+            advice += f", or the {dec.LAPLACIANS['pv_stable'].label} Laplacian"
+        return f"{job.ob.name}: smoothing failed, nothing was changed ({exc}); {advice}"
+
+    def _check_movable(self, job):
+        """False (with a WARNING) when every vertex of the faces is fixed, so nothing can move."""
+        mesh = job.mesh
+        fixed = job.fixed[mesh.vertex_ids]
+        if self.fix_boundary:
+            fixed = fixed | mesh.boundary_vertices
+        if not fixed.all():
+            return True
+        reasons = [name for name, on in (("on an open boundary, with Fix Boundary on",
+                                          self.fix_boundary and mesh.boundary_vertices.any()),
+                                         ("pinned or not selected", job.fixed[mesh.vertex_ids].any()))
+                   if on]
+        advice = "; turn off Fix Boundary to let the boundary move" if self.fix_boundary else ""
+        self.report({'WARNING'}, f"{job.ob.name}: all {mesh.n_vertices:,} vertices of its faces are "
+                                 f"fixed ({'; '.join(reasons)}), nothing to smooth{advice}")
+        return False
+
+    def _check_result(self, job, flow):
+        """Raise SmoothingError when the flow's result must not be written: non-finite, blown up
+        (an unstable step), or with faces that collapse once stored in Blender's single precision."""
+        mesh = job.mesh
+        new = flow[mesh.vertex_ids]
+        if not np.isfinite(new).all() or np.abs(new).max() >= np.finfo(np.float32).max:
+            raise dec.SmoothingError("the result has non-finite positions")
+        lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+        centre = 0.5 * (lo + hi)
+        size_in = np.linalg.norm(mesh.vertices - centre, axis=1).max()
+        size_out = np.linalg.norm(new - centre, axis=1).max()
+        if size_out > MAX_GROWTH * size_in:
+            raise dec.SmoothingError(f"the result is {size_out / size_in:.3g} times as large as the "
+                                     f"input: the flow was unstable at this Time Step")
+        try:
+            mesh.with_vertices(new.astype(np.float32).astype(np.float64))
+        except dec.MeshError as exc:
+            raise dec.SmoothingError(f"the flow shrank the mesh too far: stored in Blender's single "
+                                     f"precision, {exc}") from exc
+        spread_in, spread_out = np.ptp(mesh.vertices, axis=0).max(), np.ptp(new, axis=0).max()
+        if spread_out < SHRINK_WARNING * spread_in:
+            self.report({'WARNING'}, f"{job.ob.name}: the mesh shrank to "
+                                     f"{100 * spread_out / spread_in:.2g} % of its size; Preserve Volume "
+                                     f"or a smaller Time Step keeps it")
+
+    def _summary(self, jobs, seconds):
+        """INFO text: what was done, and how far vertices moved in units of the mean edge length."""
         n_vertices = moved = 0
         max_move = sum_move = 0.0
         for job in jobs:
-            edges = blender_mesh.read_edges(job.ob.data)
-            lengths = np.linalg.norm(job.positions[edges[:, 1]] - job.positions[edges[:, 0]], axis=1)
-            mean_edge = lengths.mean() if lengths.size else 1.0
+            mean_edge = job.mesh.mean_edge_length
             # float32 is what Blender stores: a vertex moved iff its stored position changed.
             delta = job.result.astype(np.float32) - job.positions.astype(np.float32)
             distance = np.linalg.norm(delta.astype(np.float64), axis=1) / (mean_edge or 1.0)
@@ -287,11 +391,10 @@ In Edit Mode only the selected vertices move"""
             max_move = max(max_move, float(distance.max(initial=0.0)))
         where = "new shape key" if self.output == 'SHAPE_KEY' else "positions"
         mean_move = sum_move / moved if moved else 0.0
-        self.report({'INFO'},
-                    f"DEC Smooth: {len(jobs)} object{'s' * (len(jobs) != 1)}, {n_vertices:,} vertices, "
-                    f"{self.iterations} iteration{'s' * (self.iterations != 1)} in {seconds:.2f} s "
-                    f"({where}); {moved:,} vertices moved by {mean_move:.3g} mean edge lengths "
-                    f"on average, {max_move:.3g} at most")
+        return (f"DEC Smooth: {len(jobs)} object{'s' * (len(jobs) != 1)}, {n_vertices:,} vertices, "
+                f"{self.iterations} iteration{'s' * (self.iterations != 1)} in {seconds:.2f} s "
+                f"({where}); {moved:,} vertices moved by {mean_move:.3g} mean edge lengths "
+                f"on average, {max_move:.3g} at most")
 
 
 def _enter_edit_mode(context, objects, active):

@@ -187,8 +187,9 @@ def test_panel_and_menus_draw_and_pass_the_scene_settings(bpy, addon):
         owner = type("Owner", (), {})()
         owner.layout = CheckingLayout()
         draw(owner)
-        [(idname, props)] = owner.layout.buttons
+        (idname, props), *others = owner.layout.buttons
         assert idname == "mesh.dec_smooth"
+        assert [i for i, _ in others] in ([], ["mesh.dec_laplacian_report"])   # the panel also offers the report
         assert {name: getattr(props, name) for name in smooth.SMOOTHING_PROPERTY_NAMES} == \
             {name: getattr(settings, name) for name in smooth.SMOOTHING_PROPERTY_NAMES}
     owner = type("Owner", (), {})()
