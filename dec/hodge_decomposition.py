@@ -10,10 +10,10 @@ positive definite 1-form inner product W (``inner``):
 * "dual": the diagonal barycentric-dual star w_e = |e*| / |e| (e* from the adjacent face centroids to
   the edge midpoint). Fastest, but consistent only where the dual is orthogonal (regular grids): on a
   0.2-jittered torus the parts plateau at ~20 % error.
-The potentials solve SPD systems by conjugate gradients:
-
-    (d0^T W d0) alpha = d0^T W omega                 (for "aw11" this is the AW11 stiffness)
-    (d1 W^-1 d1^T) mu = d1 omega                     (Schur complement; W^-1 by an inner CG for "aw11")
+The exact part solves the SPD system (d0^T W d0) alpha = d0^T W omega (for "aw11" the AW11 stiffness)
+by conjugate gradients; the harmonic part is the W-projection onto b1 harmonic representatives built
+from tree–cotree cohomology generators (b1 more such solves); the coexact part is what remains. No
+inverse of W is ever needed.
 
 and, for any mesh, exactly (to solver tolerance where a solve is involved):
 * d1 (d0 alpha) = 0 (exact part is closed: exactly, integer incidence);
@@ -35,7 +35,7 @@ import scipy.sparse.linalg as sla
 
 from .mesh import PolyMesh
 from .operators import DEC
-from .solvers import SolverError, solve
+from .solvers import SolverError, spd_factorization
 
 
 @dataclass
@@ -68,19 +68,26 @@ def betti1(mesh):
     return mesh.n_edges - (mesh.n_faces - closed) - (mesh.n_vertices - count)
 
 
-def _potential(A, rhs, labels, tol):
-    """Solve A x = rhs for a graph Laplacian A whose kernel is the constants on each component of
-    ``labels``: gauge-fix one unknown per component (x = 0 there), then remove the mean per component."""
-    n = A.shape[0]
-    first = np.unique(labels, return_index=True)[1]
-    keep = np.ones(n, dtype=bool)
-    keep[first] = False
-    x = np.zeros(n)
-    if keep.any():
-        idx = np.flatnonzero(keep)
-        x[idx] = solve(A[idx][:, idx], rhs[idx], spd=True, rtol=tol)
-    means = np.bincount(labels, weights=x) / np.bincount(labels)
-    return x - means[labels]
+class _Potential:
+    """Solves A x = rhs for a graph Laplacian A whose kernel is the constants on each component of
+    ``labels``: one unknown per component gauge-fixed (x = 0 there), the reduced SPD matrix factored
+    once for all right-hand sides, then the mean removed per component."""
+
+    def __init__(self, A, labels, tol):
+        n = A.shape[0]
+        keep = np.ones(n, dtype=bool)
+        keep[np.unique(labels, return_index=True)[1]] = False
+        self.idx, self.labels, self.n = np.flatnonzero(keep), labels, n
+        self.solve = spd_factorization(A[self.idx][:, self.idx], rtol=tol) if self.idx.size else None
+
+    def __call__(self, rhs):
+        rhs = np.asarray(rhs, dtype=np.float64)
+        x = np.zeros((self.n,) + rhs.shape[1:])
+        if self.solve is not None:
+            x[self.idx] = self.solve(rhs[self.idx])
+        counts = np.bincount(self.labels)
+        means = np.stack([np.bincount(self.labels, weights=c) for c in x.reshape(self.n, -1).T], axis=1) / counts[:, None]
+        return x - means[self.labels].reshape(x.shape)
 
 
 def inner_product(mesh, inner="aw11"):
@@ -93,29 +100,97 @@ def inner_product(mesh, inner="aw11"):
     raise ValueError(f"inner must be 'aw11' or 'dual', not {inner!r}")
 
 
-class _InverseGram(sla.LinearOperator):
-    """x -> W^-1 x by Jacobi-preconditioned CG (W is mass-like: well conditioned, few iterations)."""
+def cohomology_generators(mesh):
+    """Closed, non-exact 1-forms z_1..z_b1 (nE, b1), one per edge left over by a tree–cotree split.
 
-    def __init__(self, W, tol):
-        super().__init__(np.float64, W.shape)
-        self.W, self.tol = W, tol
-        self.diagonal_only = W.nnz == W.shape[0]
-        self.dinv = 1.0 / W.diagonal()
+    T: a spanning forest of the vertex graph; T*: a spanning forest of the dual graph (faces, plus one
+    virtual face per component with boundary that all its boundary edges lead to) using only edges not
+    in T. The b1 = |E| - |T| - |T*| leftover edges l each give the unique z with z(l) = 1, support in
+    T* + {l} and d1 z = 0 on every real face: a square, nonsingular tree-incidence system (one root
+    face per closed component dropped), factored once for all l.
+    """
+    from scipy.sparse.csgraph import minimum_spanning_tree
+    nv, ne, nf = mesh.n_vertices, mesh.n_edges, mesh.n_faces
+    e = mesh.edges
+    # primal spanning forest (weights 1 + index/ne keep the tree deterministic and strictly positive)
+    wts = 1.0 + np.arange(ne) / ne
+    T = minimum_spanning_tree(sp.csr_matrix((wts, (e[:, 0], e[:, 1])), shape=(nv, nv))).tocoo()
+    in_T = np.zeros(ne, dtype=bool)
+    tr, tc = T.row.astype(np.int64), T.col.astype(np.int64)                # int64: keys exceed 2^31
+    key = np.minimum(tr, tc) * nv + np.maximum(tr, tc)
+    in_T[np.searchsorted(e[:, 0] * nv + e[:, 1], key)] = True
+    # dual graph over the non-tree edges: the two faces of an interior edge, or face and virtual face
+    count, vlabel = mesh.vertex_components
+    order = np.argsort(mesh.corner_edge, kind="stable")
+    first = order[np.searchsorted(mesh.corner_edge[order], np.arange(ne))]
+    f1 = mesh.corner_face[first]
+    f2 = np.where(mesh.corner_twin[first] >= 0, mesh.corner_face[np.maximum(mesh.corner_twin[first], 0)],
+                  nf + vlabel[e[:, 0]])
+    cand = np.flatnonzero(~in_T)
+    nd = nf + count
+    D = minimum_spanning_tree(sp.csr_matrix((wts[cand], (f1[cand], f2[cand])), shape=(nd, nd))).tocoo()
+    pair = np.minimum(f1[cand], f2[cand]) * nd + np.maximum(f1[cand], f2[cand])
+    dr, dc = D.row.astype(np.int64), D.col.astype(np.int64)
+    sel = np.searchsorted(np.sort(pair), np.minimum(dr, dc) * nd + np.maximum(dr, dc))
+    in_Tstar = np.zeros(ne, dtype=bool)
+    in_Tstar[cand[np.argsort(pair)[sel]]] = True
+    left = np.flatnonzero(~in_T & ~in_Tstar)
+    if left.size == 0:
+        return np.zeros((ne, 0))
+    # equations: d1 z = 0 on real faces, minus one root face per closed component
+    flabel = vlabel[mesh.face_vertices[mesh.face_offsets[:-1]]]
+    has_bnd = np.zeros(count, dtype=bool)
+    has_bnd[vlabel[e[mesh.boundary_edges, 0]]] = True
+    rows = np.ones(nf, dtype=bool)
+    closed_faces = np.flatnonzero(~has_bnd[flabel])
+    if closed_faces.size:
+        _, root = np.unique(flabel[closed_faces], return_index=True)
+        rows[closed_faces[root]] = False
+    d1 = DEC(mesh).d1.tocsc()
+    tree_cols = np.flatnonzero(in_Tstar)
+    A = d1[np.flatnonzero(rows)][:, tree_cols].tocsc()
+    rhs = -d1[np.flatnonzero(rows)][:, left].toarray()
+    try:
+        zt = sla.splu(A, permc_spec="COLAMD").solve(rhs)
+    except RuntimeError as exc:
+        raise SolverError(f"tree-cotree system is singular ({exc})") from exc
+    Z = np.zeros((ne, left.size))
+    Z[tree_cols] = zt
+    Z[left, np.arange(left.size)] = 1.0
+    return Z
 
-    def _matvec(self, x):
-        x = np.ravel(x)
-        if self.diagonal_only:
-            return self.dinv * x
-        return solve(self.W, x, spd=True, rtol=self.tol, x0=self.dinv * x)
+
+def harmonic_basis(mesh, *, inner="aw11", tol=1e-10, potential=None):
+    """A W-orthonormal basis (nE, b1) of the harmonic 1-forms (closed and W-coclosed).
+
+    h = z - d0 alpha(z) for the cohomology generators z (their harmonic representatives: a closed form
+    minus its exact part), then orthonormalised with the W-Gram matrix of the b1 representatives.
+    """
+    Z = cohomology_generators(mesh)
+    if Z.shape[1] == 0:
+        return Z
+    W = inner_product(mesh, inner)
+    d0 = DEC(mesh).d0
+    potential = potential or _Potential((d0.T @ W @ d0).tocsr(), mesh.vertex_components[1], tol)
+    H = Z - d0 @ potential(d0.T @ (W @ Z))
+    evals, evecs = np.linalg.eigh(H.T @ (W @ H))
+    if evals.min() <= 1e-12 * evals.max():
+        raise SolverError(f"harmonic representatives are dependent (Gram eigenvalues {evals})")
+    return H @ (evecs / np.sqrt(evals))
 
 
 def hodge_decomposition(mesh, omega, *, inner="aw11", components=3, tol=1e-10):
     """Decompose a 1-form ``omega`` (nE,) into exact, coexact and harmonic parts (module docstring).
 
+    exact = d0 alpha (W-projection onto im d0, one SPD vertex solve); harmonic = W-projection of the
+    rest r = omega - exact onto the harmonic basis (b1 more vertex solves, see harmonic_basis);
+    coexact = r - harmonic, which lies in (im d0 + H)^perp_W = im W^-1 d1^T; its 2-form potential beta
+    (coexact = W^-1 d1^T beta) solves the consistent (d1 d1^T) beta = d1 W coexact by CG.
     ``components=2`` folds the harmonic part into the coexact one (omega = exact + rest).
     ``residuals``: |A x|_max / (|A|_inf |omega|_max) for A x = d1 exact, d1 harmonic, d0^T W harmonic
-    (W-coclosedness), delta_1^PV coexact and delta_1^PV harmonic (not zero by design, see the module
-    docstring); the W-cosines between the parts; and |exact + coexact + harmonic - omega|_max / |omega|_max.
+    (W-coclosedness), W coexact - d1^T beta (the potential), delta_1^PV coexact and delta_1^PV
+    harmonic (not zero by design, see the module docstring); the W-cosines between the parts; and
+    |exact + coexact + harmonic - omega|_max / |omega|_max.
     """
     if not isinstance(mesh, PolyMesh):
         raise TypeError("hodge_decomposition needs a dec.PolyMesh")
@@ -127,14 +202,14 @@ def hodge_decomposition(mesh, omega, *, inner="aw11", components=3, tol=1e-10):
     ops = DEC(mesh)
     W = inner_product(mesh, inner)
     d0, d1 = ops.d0, ops.d1
-    _, vlabel = mesh.vertex_components
-    alpha = _potential((d0.T @ W @ d0).tocsr(), d0.T @ (W @ omega), vlabel, tol)
+    potential = _Potential((d0.T @ W @ d0).tocsr(), mesh.vertex_components[1], tol)
+    alpha = potential(d0.T @ (W @ omega))
     exact = d0 @ alpha
-    flabel = _face_components(mesh)
-    Winv = _InverseGram(W, tol * 1e-2)
-    beta = _face_potential(mesh, d1, Winv, d1 @ omega, flabel, tol)
-    coexact = Winv @ (d1.T @ beta)
-    harmonic = omega - exact - coexact
+    rest = omega - exact
+    H = harmonic_basis(mesh, inner=inner, tol=tol, potential=potential)
+    harmonic = H @ (H.T @ (W @ rest))
+    coexact = rest - harmonic
+    beta = _face_potential(mesh, d1, W @ coexact, tol)
     if components == 2:
         coexact, harmonic = coexact + harmonic, np.zeros_like(harmonic)
     scale = max(np.abs(omega).max(), 1e-300)
@@ -148,6 +223,7 @@ def hodge_decomposition(mesh, omega, *, inner="aw11", components=3, tol=1e-10):
         "d1_exact": rel(d1, exact),
         "d1_harmonic": rel(d1, harmonic),
         "codiff_W_harmonic": rel(codiff_W, harmonic),
+        "coexact_potential": float(np.abs(W @ coexact - d1.T @ beta).max() / (abs(W).sum(axis=1).max() * scale)),
         "codiff_pv_coexact": rel(delta1, coexact),
         "codiff_pv_harmonic": rel(delta1, harmonic),
         "sum": float(np.abs(exact + coexact + harmonic - omega).max() / scale),
@@ -159,59 +235,21 @@ def hodge_decomposition(mesh, omega, *, inner="aw11", components=3, tol=1e-10):
     return HodgeDecomposition(exact, coexact, harmonic, alpha, beta, res)
 
 
-def _face_components(mesh):
-    _, label = mesh.vertex_components
-    return label[mesh.face_vertices[mesh.face_offsets[:-1]]]
-
-
-def _face_potential(mesh, d1, Winv, rhs, flabel, tol):
-    """mu with (d1 W^-1 d1^T) mu = d1 omega by CG on the Schur complement, preconditioned by the
-    inverse diagonal of d1 diag(W)^-1 d1^T; gauge-fixed (one face per closed component, zero mean)."""
-    count = flabel.max() + 1
-    open_comp = np.zeros(count, dtype=bool)
-    _, vlabel = mesh.vertex_components
-    open_comp[vlabel[mesh.edges[mesh.boundary_edges, 0]]] = True
-    closed_faces = ~open_comp[flabel]
-    n = d1.shape[0]
-    keep = np.ones(n, dtype=bool)
-    if closed_faces.any():
-        first = np.unique(np.where(closed_faces, flabel, -1), return_index=True)[1]
-        first = first[closed_faces[first]]
-        keep[first] = False
-    mu = np.zeros(n)
+def _face_potential(mesh, d1, target, tol):
+    """beta with d1^T beta = target (consistent), by CG on d1 d1^T beta = d1 target; zero mean per
+    closed component (where constants are in the kernel of d1^T)."""
+    F = (d1 @ d1.T).tocsr()
+    count, vlabel = mesh.vertex_components
+    flabel = vlabel[mesh.face_vertices[mesh.face_offsets[:-1]]]
+    has_bnd = np.zeros(count, dtype=bool)
+    has_bnd[vlabel[mesh.edges[mesh.boundary_edges, 0]]] = True
+    # closed components: constants are in ker d1^T, so gauge-fix one face each (as for _Potential)
+    keep = np.ones(F.shape[0], dtype=bool)
+    closed = np.flatnonzero(~has_bnd[flabel])
+    if closed.size:
+        keep[closed[np.unique(flabel[closed], return_index=True)[1]]] = False
     idx = np.flatnonzero(keep)
-    D = d1[idx]                                                          # rows of the kept faces
-    schur = sla.LinearOperator((len(idx), len(idx)), matvec=lambda m: D @ (Winv @ (D.T @ np.ravel(m))),
-                               dtype=np.float64)
-    pdiag = np.asarray((D.multiply(D)) @ Winv.dinv).ravel()
-    x, info = sla.cg(schur, rhs[idx], rtol=tol, atol=0.0, maxiter=20 * len(idx) + 100,
-                     M=sla.LinearOperator(schur.shape, matvec=lambda m: np.ravel(m) / pdiag, dtype=np.float64))
-    if info != 0:
-        raise SolverError(f"the coexact potential did not converge (CG info {info})")
-    mu[idx] = x
-    if closed_faces.any():
-        lab = np.where(closed_faces, flabel, count)
-        means = np.bincount(lab, weights=mu, minlength=count + 1) / np.maximum(np.bincount(lab, minlength=count + 1), 1)
-        means[count] = 0.0
-        mu = mu - means[lab]
-    return mu
-
-
-def harmonic_basis(mesh, *, inner="aw11", tol=1e-10, seed=0):
-    """A W-orthonormal basis (nE, b1) of the harmonic 1-forms: closed and W-coclosed (module docstring).
-
-    Harmonic parts of b1 + 4 random 1-forms, orthonormalised in W by an SVD and truncated to rank b1
-    (the rank is checked: a singular value gap below 1e-6 raises SolverError).
-    """
-    b1 = betti1(mesh)
-    if b1 == 0:
-        return np.zeros((mesh.n_edges, 0))
-    rng = np.random.default_rng(seed)
-    H = np.stack([hodge_decomposition(mesh, rng.standard_normal(mesh.n_edges), inner=inner, tol=tol).harmonic
-                  for _ in range(b1 + 4)], axis=1)
-    W = inner_product(mesh, inner)
-    evals, evecs = np.linalg.eigh(H.T @ (W @ H))                           # W-Gram of the samples
-    evals, evecs = evals[::-1], evecs[:, ::-1]
-    if evals[b1 - 1] < 1e-10 * evals[0] or (len(evals) > b1 and evals[b1] > 1e-10 * evals[0]):
-        raise SolverError(f"harmonic space rank does not match b1 = {b1} (Gram eigenvalues {evals[:b1 + 1]})")
-    return H @ (evecs[:, :b1] / np.sqrt(evals[:b1]))
+    beta = np.zeros(F.shape[0])
+    beta[idx] = spd_factorization(F[idx][:, idx], rtol=tol)((d1 @ target)[idx])
+    means = np.bincount(flabel, weights=beta, minlength=count) / np.maximum(np.bincount(flabel, minlength=count), 1)
+    return beta - np.where(has_bnd, 0.0, means)[flabel]

@@ -19,6 +19,7 @@ import scipy.sparse.linalg as sla
 
 DEFAULT_RTOL = 1e-10
 MAX_DIRECT_ROWS = 400_000      # above this SuperLU fill-in makes a factorisation too slow or too big
+MAX_SPD_DIRECT_ROWS = 1_000_000   # symmetric mode (MMD on A^T + A, no pivoting) scales further: 4 s at 400k
 
 
 class SolverError(RuntimeError):
@@ -88,3 +89,21 @@ def _direct(A, cols, rtol):
     if not np.isfinite(x).all() or res > 1e3 * rtol:
         raise SolverError(f"the system is singular or ill-conditioned (relative residual {res:.1e})")
     return x
+
+
+def spd_factorization(A, *, rtol=DEFAULT_RTOL, max_direct_rows=MAX_SPD_DIRECT_ROWS):
+    """A reusable solver for a symmetric positive definite A: ``f(B) -> X``.
+
+    Up to ``max_direct_rows`` a SuperLU factorisation in symmetric mode (MMD on A^T + A, no pivoting:
+    measured 0.5 s at 100k and 4 s at 400k rows for a mesh Laplacian; docs/solvers.md), reused for
+    every right-hand side — the fit for several solves with one matrix. Above it, Jacobi-CG per call.
+    """
+    A = sp.csc_matrix(A)
+    if A.shape[0] <= max_direct_rows:
+        try:
+            lu = sla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                          options={"SymmetricMode": True})
+            return lambda B: lu.solve(np.asarray(B, dtype=np.float64))
+        except RuntimeError:
+            pass                                         # singular in floating point: iterate instead
+    return lambda B: solve(A, B, spd=True, rtol=rtol)
