@@ -1,0 +1,355 @@
+"""Install a built extension zip into a clean bpy and run every operator from the INSTALLED copy.
+
+    .venv/bin/python tools/check_installed_extension.py [ZIP]
+
+ZIP defaults to ``dist/<id>-<version>-<this platform>.zip`` (what ``tools/build_extension.py``
+writes). Two fresh bpy processes share one throw-away ``BLENDER_USER_RESOURCES`` (nothing is
+written to the real ~/.config/blender):
+
+1. install: ``bpy.ops.extensions.package_install_files(repo="user_default", enable_on_install=True)``,
+   as Install from Disk does; the add-on must be enabled as ``bl_ext.user_default.<id>`` from the
+   user extensions folder, with the bundled scipy wheel unpacked.
+2. run, as after a restart of Blender: the installed add-on is enabled with ``addon_utils.enable``
+   (what start-up does for each enabled add-on; ``wm.read_userpref`` would do it too on 5.0 but
+   crashes the bpy 4.2 module), scipy must now import from the bundled wheel (Blender puts the
+   extensions' site-packages first only at start-up), numpy must be Blender's own. Then every operator in the installed
+   add-on's ``operators.classes`` runs once on a small mesh: a known one through its entry in
+   ``SMOKE_CHECKS`` (with a check of the result), any other one generically (poll and execute on a
+   UV sphere or a Bezier circle, in Object Mode or else Edit Mode, without an error). No module of the checkout may
+   be loaded. Finally the add-on is disabled and must unregister every class.
+
+Prints one line per check and exits non-zero on any failure. ``DEC_SMOKE_GENERIC_ONLY=1`` runs the
+generic check for every operator (to see what a new operator without an entry would get).
+Dev tooling: not shipped in the zip.
+"""
+
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).absolute().parent.parent
+REPO = "user_default"
+
+
+def this_platform() -> str:
+    system = {"darwin": "macos"}.get(platform.system().lower(), platform.system().lower())
+    machine = {"x86_64": "x64", "amd64": "x64", "aarch64": "arm64"}.get(platform.machine().lower(),
+                                                                         platform.machine().lower())
+    return f"{system}-{machine}"
+
+
+def manifest() -> dict:
+    with open(REPO_ROOT / "blender_manifest.toml", "rb") as f:
+        return tomllib.load(f)
+
+
+# ================================================================================ inside bpy (child)
+
+def _fail(msg):
+    print(f"FAIL {msg}", flush=True)
+    sys.exit(1)
+
+
+def _ok(msg):
+    print(f"ok   {msg}", flush=True)
+
+
+def _module_name(ext_id):
+    return f"bl_ext.{REPO}.{ext_id}"
+
+
+def _installed_dir(ext_id):
+    import bpy
+    return Path(bpy.utils.user_resource('EXTENSIONS')) / REPO / ext_id
+
+
+def phase_install(zip_path, ext_id):
+    import bpy
+
+    name = _module_name(ext_id)
+    if name in bpy.context.preferences.addons:
+        _fail(f"{name} is enabled before installing: the user resources are not clean")
+    start = time.perf_counter()
+    result = bpy.ops.extensions.package_install_files(filepath=str(zip_path), repo=REPO, enable_on_install=True)
+    if result != {'FINISHED'}:
+        _fail(f"package_install_files returned {result}")
+    if name not in bpy.context.preferences.addons or name not in sys.modules:
+        _fail(f"{name} is not enabled after installing")
+    where = Path(sys.modules[name].__file__).parent
+    if where != _installed_dir(ext_id):
+        _fail(f"{name} was loaded from {where}, not from the installed copy {_installed_dir(ext_id)}")
+    site = Path(bpy.utils.user_resource('EXTENSIONS')) / ".local"
+    if not any(site.glob("lib/python*/site-packages/scipy-*.dist-info")):
+        _fail(f"no scipy was unpacked from the bundled wheel under {site}")
+    _ok(f"installed and enabled {name} from {where} in {time.perf_counter() - start:.1f} s; scipy unpacked")
+
+
+# ------------------------------------------------------------------------------------------ helpers
+
+def _positions(ob):
+    import numpy as np
+    me = ob.data
+    flat = np.empty(3 * len(me.vertices), dtype=np.float32)
+    me.attributes["position"].data.foreach_get("vector", flat)
+    return flat.reshape(-1, 3).astype(np.float64)
+
+
+def _set_positions(ob, pos):
+    import numpy as np
+    ob.data.attributes["position"].data.foreach_set("vector", np.asarray(pos, np.float32).ravel())
+    ob.data.update()
+
+
+def _sphere(noise=0.0):
+    """An empty scene with one active, selected UV sphere (quads and pole triangles), in Object Mode."""
+    import bpy
+    import numpy as np
+    bpy.ops.wm.read_homefile(use_empty=True)   # keeps the add-on enabled (read_factory_settings would not)
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8, radius=1.0)
+    ob = bpy.context.active_object
+    if noise:
+        pos = _positions(ob)
+        rng = np.random.default_rng(1)
+        _set_positions(ob, pos * (1.0 + noise * rng.standard_normal((len(pos), 1))))   # radial noise
+    return ob
+
+
+def _radial_spread(pos):
+    import numpy as np
+    r = np.linalg.norm(pos - pos.mean(axis=0), axis=1)
+    return float(r.std() / r.mean())
+
+
+def _operator(idname):
+    import bpy
+    category, name = idname.split(".")
+    return getattr(getattr(bpy.ops, category), name)
+
+
+# --------------------------------------------------------------------------- per-operator checks
+
+class SmokeFail(Exception):
+    """A check's verdict that the operator misbehaved."""
+
+
+def smoke_dec_smooth(addon, op):
+    import numpy as np
+    ob = _sphere(noise=0.05)
+    before = _positions(ob)
+    result = op(iterations=2)
+    after = _positions(ob)
+    if result != {'FINISHED'}:
+        raise SmokeFail(f"returned {result}")
+    if not np.isfinite(after).all():
+        raise SmokeFail("wrote non-finite positions")
+    moved = float(np.abs(after - before).max())
+    if moved < 1e-3:
+        raise SmokeFail(f"positions did not change (max move {moved:.2e})")
+    spread = _radial_spread(before), _radial_spread(after)
+    if not spread[1] < 0.9 * spread[0]:   # mean-curvature flow evens out the radial noise
+        raise SmokeFail(f"the noise was not smoothed (radial spread {spread[0]:.4f} -> {spread[1]:.4f})")
+    return f"max move {moved:.3f}, radial spread {spread[0]:.4f} -> {spread[1]:.4f}"
+
+
+def smoke_dec_laplacian_report(addon, op):
+    import bpy
+    ob = _sphere()
+    text_name = getattr(addon.operators.laplacian_report, "TEXT_NAME", "DEC Laplacian Report")
+    result = op()
+    if result != {'FINISHED'}:
+        raise SmokeFail(f"returned {result}")
+    text = bpy.data.texts.get(text_name)
+    if text is None:
+        raise SmokeFail(f"no text block {text_name!r}")
+    body = text.as_string()
+    if ob.name not in body or "|" not in body:
+        raise SmokeFail(f"text {text_name!r} has no report table for {ob.name}: {body[:200]!r}")
+    return f"text {text_name!r}: {len(body.splitlines())} lines"
+
+
+#: bl_idname -> check(addon module, operator): runs the operator once, raises SmokeFail when the
+#: result is wrong and returns a one-line detail otherwise. Add an entry when an operator needs more
+#: than a plain UV sphere (a vertex group, a selection, another object type) or deserves a result check.
+SMOKE_CHECKS = {
+    "mesh.dec_smooth": smoke_dec_smooth,
+    "mesh.dec_laplacian_report": smoke_dec_laplacian_report,
+}
+
+
+def _curve():
+    """An empty scene with one active, selected Bezier circle (one cyclic spline of 4 points), in Object Mode."""
+    import bpy
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.curve.primitive_bezier_circle_add()
+    return bpy.context.active_object
+
+
+def _finite(ob):
+    import numpy as np
+    if ob.type == 'MESH':
+        return bool(np.isfinite(_positions(ob)).all())
+    points = [p.co for s in ob.data.splines for p in (*s.bezier_points, *s.points)]
+    return bool(np.isfinite(np.array(points, dtype=np.float64)).all()) if points else True
+
+
+def smoke_generic(addon, op, idname):
+    """Poll and execute on a primitive that suits the operator's category (a UV sphere for mesh.*,
+    a Bezier circle for curve.*, then the other), in Object Mode, else in Edit Mode with everything
+    selected; the first setup where poll() is True is run and must not fail."""
+    import bpy
+    makers = [("UV sphere", _sphere, bpy.ops.mesh.select_all), ("Bezier circle", _curve, bpy.ops.curve.select_all)]
+    if idname.startswith("curve."):
+        makers.reverse()
+    for what, make, select_all in makers:
+        for mode in ('OBJECT', 'EDIT'):
+            ob = make()
+            if mode == 'EDIT':
+                bpy.ops.object.mode_set(mode='EDIT')
+                select_all(action='SELECT')
+            if not op.poll():
+                continue
+            where = f"{what}, {mode.title()} Mode"
+            result = op()
+            if result not in ({'FINISHED'}, {'CANCELLED'}):
+                raise SmokeFail(f"returned {result} ({where})")
+            if ob.mode != 'OBJECT':
+                bpy.ops.object.mode_set(mode='OBJECT')
+            if not _finite(ob):
+                raise SmokeFail(f"left non-finite positions ({where})")
+            return f"{result} on a {where} (generic check)"
+    raise SmokeFail("poll() is False on a UV sphere and a Bezier circle in Object and Edit Mode: add an "
+                    "entry for this operator to SMOKE_CHECKS in tools/check_installed_extension.py")
+
+
+def phase_run(ext_id, scipy_version):
+    import bpy
+    import addon_utils
+
+    name = _module_name(ext_id)
+    if name in sys.modules or "scipy" in sys.modules:
+        _fail(f"{name} or scipy was loaded before enabling: not a fresh start")
+
+    def _raise(exc):
+        raise exc
+
+    addon = addon_utils.enable(name, default_set=True, handle_error=_raise)
+    if addon is None or name not in bpy.context.preferences.addons:
+        _fail(f"{name} could not be enabled after a restart")
+    installed = _installed_dir(ext_id)
+    if Path(addon.__file__).parent != installed:
+        _fail(f"{name} was loaded from {addon.__file__}, not from {installed}")
+    _ok(f"{name} enabled after a restart, from {installed} (Blender {bpy.app.version_string})")
+
+    import numpy
+    import scipy
+    import scipy.sparse.linalg  # noqa: F401  (what the core uses; a broken wheel fails here)
+    extensions = Path(bpy.utils.user_resource('EXTENSIONS'))
+    if not Path(scipy.__file__).is_relative_to(extensions / ".local"):
+        _fail(f"scipy imports from {scipy.__file__}, not from the bundled wheel under {extensions / '.local'}")
+    if scipy.__version__ != scipy_version:
+        _fail(f"the bundled scipy is {scipy.__version__}, the lock says {scipy_version}")
+    if Path(numpy.__file__).is_relative_to(extensions):
+        _fail(f"numpy imports from {numpy.__file__}: the extension must not bundle numpy")
+    _ok(f"scipy {scipy.__version__} from the bundled wheel, with Blender's numpy {numpy.__version__}")
+
+    for cls in addon.ui.classes:
+        if not cls.is_registered:
+            _fail(f"UI class {cls.__name__} is not registered")
+    _ok(f"{len(addon.ui.classes)} UI classes registered")
+
+    failures = 0
+    classes = list(addon.operators.classes)
+    for cls in classes:
+        idname = cls.bl_idname
+        check = None if os.environ.get("DEC_SMOKE_GENERIC_ONLY") else SMOKE_CHECKS.get(idname)
+        start = time.perf_counter()
+        bad = True
+        try:
+            op = _operator(idname)
+            detail = check(addon, op) if check else smoke_generic(addon, op, idname)
+            bad = False
+        except SmokeFail as exc:
+            detail = str(exc)
+        except Exception as exc:   # an operator's ERROR report arrives as RuntimeError
+            detail = f"raised {type(exc).__name__}: {exc}"
+        failures += bad
+        print(f"{'FAIL' if bad else 'ok  '} {idname}: {detail} ({time.perf_counter() - start:.2f} s)", flush=True)
+    if not classes:
+        _fail("the installed add-on registers no operators")
+
+    checkout = [m for m, mod in list(sys.modules.items())
+                if m != "__main__" and _from_checkout(getattr(mod, "__file__", None))]
+    if checkout:
+        _fail(f"modules loaded from the checkout instead of the installed copy: {checkout[:5]}")
+    _ok("no module of the checkout was loaded")
+
+    addon_utils.disable(name, default_set=True)
+    left = [cls.__name__ for cls in (*classes, *addon.ui.classes) if cls.is_registered]
+    if left:
+        _fail(f"still registered after disabling the add-on: {left}")
+    _ok("disabled cleanly")
+    if failures:
+        _fail(f"{failures} of {len(classes)} operators failed")
+    print(f"installed extension: {len(classes)} operators ok", flush=True)
+
+
+def _from_checkout(path):
+    """True for a file of the add-on's source in this checkout (the venv inside the checkout is fine)."""
+    if not path:
+        return False
+    p = Path(path).absolute()
+    if not p.is_relative_to(REPO_ROOT):
+        return False
+    rel = p.relative_to(REPO_ROOT)
+    return rel.parts[0] not in {".venv", "tools"}
+
+
+# ====================================================================================== parent
+
+def main(argv):
+    if argv[:1] == ["--phase"]:
+        phase, *rest = argv[1:]
+        if phase == "install":
+            phase_install(Path(rest[0]), rest[1])
+        else:
+            phase_run(rest[0], rest[1])
+        return 0
+
+    man = manifest()
+    zip_path = Path(argv[0]) if argv else \
+        REPO_ROOT / "dist" / f"{man['id']}-{man['version']}-{this_platform().replace('-', '_')}.zip"
+    if not zip_path.is_file():
+        print(f"check_installed_extension: {zip_path} not found; build it with "
+              f".venv/bin/python tools/build_extension.py --platform {this_platform()}", file=sys.stderr)
+        return 1
+    sys.path.insert(0, str(REPO_ROOT / "tools"))
+    from build_extension import load_lock
+    scipy_version = load_lock()["version"]
+
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="dec_installed_") as tmp:
+        env = {k: v for k, v in os.environ.items() if k not in {"PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP"}}
+        env["BLENDER_USER_RESOURCES"] = str(Path(tmp) / "user")
+        print(f"check_installed_extension: {zip_path.name} ({zip_path.stat().st_size / 1e6:.1f} MB), "
+              f"BLENDER_USER_RESOURCES={env['BLENDER_USER_RESOURCES']}", flush=True)
+        for args in (["install", str(zip_path.absolute()), man["id"]], ["run", man["id"], scipy_version]):
+            # cwd outside the checkout, so nothing of it can be imported by accident
+            proc = subprocess.run([sys.executable, str(Path(__file__).absolute()), "--phase", *args],
+                                  env=env, cwd=tmp, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            lines = [ln for ln in proc.stdout.splitlines() if ln.startswith(("ok ", "FAIL", "installed"))]
+            print("\n".join(lines), flush=True)
+            if proc.returncode != 0:
+                print(f"check_installed_extension: phase {args[0]} failed (rc {proc.returncode}); "
+                      f"its full output:\n{proc.stdout}", file=sys.stderr)
+                return 1
+    print(f"check_installed_extension: passed in {time.perf_counter() - start:.1f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
