@@ -146,3 +146,56 @@ def cube_sphere(n, radius=1.0):
     v = uniq.astype(np.float64)
     v *= radius / np.linalg.norm(v, axis=1, keepdims=True)
     return PolyMesh(v, faces)
+
+
+def icosphere(level, radius=1.0):
+    """Geodesic triangle sphere: an icosahedron whose faces are split into 4 ``level`` times, the new
+    vertices projected radially (10 * 4**level + 2 vertices), outward normals."""
+    t = (1.0 + 5.0 ** 0.5) / 2.0
+    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
+                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
+    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
+                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    for _ in range(level):
+        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        uniq, inv = np.unique(e, axis=0, return_inverse=True)
+        mid = v[uniq].mean(axis=1)
+        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+        m = len(v) + inv.ravel().reshape(3, -1).T                  # midpoints of sides 01, 12, 20
+        v = np.concatenate([v, mid])
+        a, b, c = f.T
+        f = np.concatenate([np.stack([a, m[:, 0], m[:, 2]], 1), np.stack([m[:, 0], b, m[:, 1]], 1),
+                            np.stack([m[:, 2], m[:, 1], c], 1), m])
+    return PolyMesh(v * radius, f)
+
+
+def goldberg_sphere(level, radius=1.0):
+    """Polygon sphere of 12 pentagons and 10 (4**level - 1) hexagons: the dual of
+    :func:`icosphere` (one vertex per triangle, at its centroid projected onto the sphere; one face
+    per icosphere vertex). The hexagons are slightly non-planar; outward normals."""
+    tri = icosphere(level)
+    f = tri.face_vertices.reshape(-1, 3)
+    nv = tri.n_vertices
+    # the triangle after t counter-clockwise around its corner v is the one holding v -> prev(v)
+    heads = np.stack([f[:, 1], f[:, 2], f[:, 0]], 1)                 # next(v) per corner
+    prevs = np.stack([f[:, 2], f[:, 0], f[:, 1]], 1)
+    key_of_edge = (f * nv + heads).ravel()                           # directed edge v -> next(v)
+    order = np.argsort(key_of_edge)
+    owner = np.repeat(np.arange(len(f)), 3)[order]
+    following = owner[np.searchsorted(key_of_edge[order], (f * nv + prevs).ravel())].reshape(-1, 3)
+    first = np.full(nv, -1)
+    first[f.ravel()[::-1]] = np.repeat(np.arange(len(f)), 3)[::-1]
+    faces = []
+    for v in range(nv):
+        ring, t = [], first[v]
+        while True:
+            ring.append(t)
+            t = following[t, int(np.flatnonzero(f[t] == v)[0])]
+            if t == first[v]:
+                break
+        faces.append(ring)
+    c = tri.vertices[f].mean(axis=1)
+    c *= radius / np.linalg.norm(c, axis=1, keepdims=True)
+    return PolyMesh(c, faces)

@@ -2,15 +2,17 @@
 
 import bpy
 
-from . import laplacian_report, smooth
+from . import curvature, curve_smooth, laplacian_report, smooth
 
-classes = (smooth.MESH_OT_dec_smooth, laplacian_report.MESH_OT_dec_laplacian_report)
+classes = (smooth.MESH_OT_dec_smooth, laplacian_report.MESH_OT_dec_laplacian_report,
+           curvature.MESH_OT_dec_curvature, curve_smooth.CURVE_OT_dec_smooth)
 
 
 def register():
     # Rebuilt now rather than at import, so the Laplacian menu lists dec.LAPLACIANS as it is.
     smooth.define_smoothing_properties(smooth.MESH_OT_dec_smooth)
     laplacian_report.MESH_OT_dec_laplacian_report.define_properties()
+    curvature.MESH_OT_dec_curvature.define_properties()
     for cls in classes:
         bpy.utils.register_class(cls)
 

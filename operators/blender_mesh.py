@@ -1,4 +1,5 @@
-"""Blender mesh I/O as flat numpy arrays: the one module of the add-on that touches mesh data.
+"""Blender mesh I/O as flat numpy arrays: the one module of the add-on that touches mesh data
+(and curve control points: the "curves" section at the end).
 
 Everything goes through ``foreach_get`` / ``foreach_set`` on the attribute API, which copies whole
 arrays (blender_notes §3: ``attributes["position"]`` is ~25x faster to read and ~130x faster to
@@ -142,6 +143,32 @@ def write_point_float_attribute(me, name, values):
         old = None
     attr = old or me.attributes.new(name=name, type='FLOAT', domain='POINT')
     attr.data.foreach_set("value", np.ascontiguousarray(values, dtype=np.float32))
+    return attr.name
+
+
+def write_edge_float_attribute(me, name, values):
+    """Create or overwrite the FLOAT edge attribute ``name`` with ``values`` (nE, Blender's edge
+    order); returns its name (as :func:`write_point_float_attribute`)."""
+    return _write_attribute(me, name, 'FLOAT', 'EDGE', "value", values)
+
+
+def write_point_color_attribute(me, name, rgba, make_active=True):
+    """Create or overwrite the FLOAT_COLOR point attribute ``name`` with ``rgba`` (nV, 4), linear
+    (scene-referred) RGBA; with ``make_active`` it becomes the active colour attribute, the one the
+    viewport's Solid shading shows with Color > Attribute. Returns its name."""
+    name = _write_attribute(me, name, 'FLOAT_COLOR', 'POINT', "color", rgba)
+    if make_active:
+        me.color_attributes.active_color_name = name
+    return name
+
+
+def _write_attribute(me, name, data_type, domain, prop, values):
+    old = me.attributes.get(name)
+    if old is not None and (old.data_type != data_type or old.domain != domain):
+        me.attributes.remove(old)
+        old = None
+    attr = old or me.attributes.new(name=name, type=data_type, domain=domain)
+    attr.data.foreach_set(prop, np.ascontiguousarray(values, dtype=np.float32).ravel())
     return attr.name
 
 
@@ -293,3 +320,70 @@ def _attribute_array(attribute):
     if values.size:
         attribute.data.foreach_get(prop.identifier, values)
     return values
+
+
+# ---------------------------------------------------------------------------------------- curves
+#
+# Curve objects are not meshes, but their control points go through the same flat-array path:
+# ``points`` (POLY / NURBS splines: x, y, z, w) and ``bezier_points`` (co, handle_left,
+# handle_right) both have foreach_get / foreach_set. Handle *types* are enums; assigning one through
+# RNA (not foreach_set) is what makes Blender recompute AUTO / VECTOR / ALIGNED handles.
+
+
+def read_spline(spline):
+    """A spline's control points as a dict of float64 arrays: ``"co"`` (n, 3); for POLY / NURBS
+    splines ``"w"`` (n,), for BEZIER splines ``"handle_left"``, ``"handle_right"`` (n, 3) and
+    ``"handle_left_type"``, ``"handle_right_type"`` (lists of enum names). ``"cyclic"``: closed."""
+    out = {"type": spline.type, "cyclic": bool(spline.use_cyclic_u)}
+    if spline.type == 'BEZIER':
+        points = spline.bezier_points
+        n = len(points)
+        for key in ("co", "handle_left", "handle_right"):
+            flat = np.empty(3 * n, dtype=np.float32)
+            if n:
+                points.foreach_get(key, flat)
+            out[key] = flat.reshape(n, 3).astype(np.float64)
+        out["handle_left_type"] = [p.handle_left_type for p in points]
+        out["handle_right_type"] = [p.handle_right_type for p in points]
+    else:
+        n = len(spline.points)
+        flat = np.empty(4 * n, dtype=np.float32)
+        if n:
+            spline.points.foreach_get("co", flat)
+        co = flat.reshape(n, 4).astype(np.float64)
+        out["co"], out["w"] = co[:, :3], co[:, 3]
+    return out
+
+
+def write_spline(spline, co, handle_left=None, handle_right=None, auto_handles=False):
+    """Write control points (n, 3) to a spline read by :func:`read_spline`, keeping NURBS weights.
+
+    BEZIER splines: ``handle_left`` / ``handle_right`` (n, 3) are written when given; then
+    ``auto_handles`` sets every handle to AUTO, otherwise each point's handle types are re-assigned
+    to themselves, which makes Blender recompute the handles it owns (AUTO, VECTOR, and the
+    partner of an ALIGNED one) for the new positions; FREE handles stay as written.
+    """
+    co = np.asarray(co, dtype=np.float64)
+    if spline.type == 'BEZIER':
+        points = spline.bezier_points
+        points.foreach_set("co", np.ascontiguousarray(co, dtype=np.float32).ravel())
+        for key, value in (("handle_left", handle_left), ("handle_right", handle_right)):
+            if value is not None:
+                points.foreach_set(key, np.ascontiguousarray(value, dtype=np.float32).ravel())
+        for p in points:
+            if auto_handles:
+                p.handle_left_type = p.handle_right_type = 'AUTO'
+            else:
+                p.handle_left_type, p.handle_right_type = p.handle_left_type, p.handle_right_type
+    else:
+        n = len(spline.points)
+        flat = np.empty(4 * n, dtype=np.float32)
+        spline.points.foreach_get("co", flat)
+        flat = flat.reshape(n, 4)
+        flat[:, :3] = co
+        spline.points.foreach_set("co", flat.ravel())
+
+
+def curve_snapshot(cu):
+    """Every spline's :func:`read_spline` dict plus the spline count (for tests: exact compares)."""
+    return [read_spline(spline) for spline in cu.splines]

@@ -1,4 +1,5 @@
-"""Menu entries for DEC Smooth: Object > DEC Smooth and, in Edit Mode, Vertex > DEC Smooth."""
+"""Menu entries: Object > DEC Smooth and, in Edit Mode, Vertex > DEC Smooth; Object > DEC Curvature
+(meshes) or DEC Smooth Curve (curves), and Control Points > DEC Smooth Curve in curve Edit Mode."""
 
 import bpy
 
@@ -10,10 +11,26 @@ def draw_smooth_entry(self, context):
     smooth_button(self.layout, context, icon='MOD_SMOOTH')
 
 
+def draw_curvature_entry(self, context):
+    """Object menu: the tool that fits the active object (mesh: DEC Curvature, curve: DEC Smooth Curve)."""
+    ob = context.active_object
+    if ob is not None and ob.type == 'CURVE':
+        self.layout.operator("curve.dec_smooth", icon='MOD_CURVE')
+    elif ob is not None and ob.type == 'MESH':
+        self.layout.operator("mesh.dec_curvature", icon='VPAINT_HLT')
+
+
+def draw_curve_smooth_entry(self, context):
+    self.layout.separator()
+    self.layout.operator("curve.dec_smooth", icon='MOD_CURVE')
+
+
 # (menu, draw function): appended in register, removed in unregister.
 _ENTRIES = (
     (bpy.types.VIEW3D_MT_object, draw_smooth_entry),
     (bpy.types.VIEW3D_MT_edit_mesh_vertices, draw_smooth_entry),
+    (bpy.types.VIEW3D_MT_object, draw_curvature_entry),
+    (bpy.types.VIEW3D_MT_edit_curve_ctrlpoints, draw_curve_smooth_entry),
 )
 
 

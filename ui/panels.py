@@ -8,7 +8,7 @@ with the .blend) and its button runs ``mesh.dec_smooth`` with them; after a run,
 
 import bpy
 
-from ..operators import laplacian_report, smooth
+from ..operators import curvature, curve_smooth, laplacian_report, smooth
 
 
 class DEC_PG_smooth_settings(bpy.types.PropertyGroup):
@@ -62,3 +62,23 @@ class VIEW3D_PT_dec_smooth(bpy.types.Panel):
             op = layout.operator(laplacian_report.MESH_OT_dec_laplacian_report.bl_idname, text="Laplacian Report",
                                  icon='TEXT')
             op.laplacian = context.scene.dec_smooth_settings.laplacian
+
+
+class VIEW3D_PT_dec_curvature(bpy.types.Panel):
+    """Curvature map of meshes and smoothing of curves (the redo panel holds their settings)."""
+
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "DEC"
+    bl_label = "Curvature & Curves"
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode in {'OBJECT', 'EDIT_MESH', 'EDIT_CURVE'}
+
+    def draw(self, context):
+        col = self.layout.column()
+        if context.mode in {'OBJECT', 'EDIT_MESH'}:
+            col.operator(curvature.MESH_OT_dec_curvature.bl_idname, text="Curvature Map", icon='VPAINT_HLT')
+        if context.mode in {'OBJECT', 'EDIT_CURVE'}:
+            col.operator(curve_smooth.CURVE_OT_dec_smooth.bl_idname, text="Smooth Curve", icon='MOD_CURVE')
