@@ -2,10 +2,11 @@
 
 import bpy
 
-from . import curvature, curve_smooth, laplacian_report, smooth
+from . import advect, curvature, curve_smooth, hodge, laplacian_report, smooth
 
 classes = (smooth.MESH_OT_dec_smooth, laplacian_report.MESH_OT_dec_laplacian_report,
-           curvature.MESH_OT_dec_curvature, curve_smooth.CURVE_OT_dec_smooth)
+           curvature.MESH_OT_dec_curvature, curve_smooth.CURVE_OT_dec_smooth,
+           hodge.MESH_OT_dec_hodge_decompose, advect.MESH_OT_dec_advect)
 
 
 def register():

@@ -226,6 +226,45 @@ def add_shape_key(ob, name, positions):
     return key_block
 
 
+# ---------------------------------------------------------------------------------------- vector attributes
+#
+# FLOAT_VECTOR attributes on the point and face domains (the vector fields of the Hodge
+# decomposition, operators/hodge.py), and FLOAT face attributes.
+
+
+def vector_attributes(me):
+    """[(name, domain)] of the mesh's FLOAT_VECTOR attributes on the POINT or FACE domain, in the
+    mesh's order; internal (dotted) ones and "position" are left out."""
+    return [(a.name, a.domain) for a in me.attributes
+            if a.data_type == 'FLOAT_VECTOR' and a.domain in {'POINT', 'FACE'}
+            and not a.name.startswith(".") and a.name != "position"]
+
+
+def read_vector_attribute(me, name):
+    """(domain, (n, 3) float64 values) of the FLOAT_VECTOR attribute ``name``; KeyError when the
+    mesh has no such attribute, ValueError when it is of another type."""
+    attr = me.attributes[name]
+    if attr.data_type != 'FLOAT_VECTOR':
+        raise ValueError(f"attribute {name!r} is {attr.data_type}, not FLOAT_VECTOR")
+    n = len(attr.data)
+    flat = np.empty(3 * n, dtype=np.float32)
+    if n:
+        attr.data.foreach_get("vector", flat)
+    return attr.domain, flat.reshape(n, 3).astype(np.float64)
+
+
+def write_vector_attribute(me, name, domain, values):
+    """Create or overwrite the FLOAT_VECTOR attribute ``name`` on ``domain`` ('POINT' or 'FACE')
+    with ``values`` (n, 3); one of that name with another type or domain is replaced. Returns the
+    name Blender gave it (see :func:`write_point_float_attribute`)."""
+    return _write_attribute(me, name, 'FLOAT_VECTOR', domain, "vector", values)
+
+
+def write_face_float_attribute(me, name, values):
+    """Create or overwrite the FLOAT face attribute ``name`` with ``values`` (nF,); returns its name."""
+    return _write_attribute(me, name, 'FLOAT', 'FACE', "value", values)
+
+
 # ---------------------------------------------------------------------------------------- snapshot
 
 
@@ -387,3 +426,46 @@ def write_spline(spline, co, handle_left=None, handle_right=None, auto_handles=F
 def curve_snapshot(cu):
     """Every spline's :func:`read_spline` dict plus the spline count (for tests: exact compares)."""
     return [read_spline(spline) for spline in cu.splines]
+
+
+# ---------------------------------------------------------------------------------------- colours and point carriers
+#
+# Colour attributes as linear RGBA arrays, and meshes made of loose points whose positions carry
+# data (the hidden carriers of baked animations, operators/advect.py).
+
+
+def color_attributes(me, domain='POINT'):
+    """[(name, data_type)] of the mesh's colour attributes (FLOAT_COLOR or BYTE_COLOR) on ``domain``,
+    in the mesh's order; internal (dotted) ones are left out."""
+    return [(a.name, a.data_type) for a in me.attributes
+            if a.data_type in {'FLOAT_COLOR', 'BYTE_COLOR'} and a.domain == domain
+            and not a.name.startswith(".")]
+
+
+def read_color_attribute(me, name):
+    """(domain, data_type, (n, 4) float64 linear RGBA) of the colour attribute ``name``.
+
+    BYTE_COLOR attributes are read through ``color``, which Blender gives as linear floats (the
+    bytes hold sRGB-encoded values; ``color_srgb`` would be the encoded ones). KeyError when the
+    mesh has no such attribute, ValueError when it is not a colour attribute.
+    """
+    attr = me.attributes[name]
+    if attr.data_type not in {'FLOAT_COLOR', 'BYTE_COLOR'}:
+        raise ValueError(f"attribute {name!r} is {attr.data_type}, not a colour attribute")
+    n = len(attr.data)
+    flat = np.empty(4 * n, dtype=np.float32)
+    if n:
+        attr.data.foreach_get("color", flat)
+    return attr.domain, attr.data_type, flat.reshape(n, 4).astype(np.float64)
+
+
+def new_point_mesh(name, positions):
+    """A new mesh data-block of ``len(positions)`` loose vertices (no edges, no faces) at
+    ``positions`` (n, 3), stored as float32; Blender may add a suffix to ``name``."""
+    import bpy      # late: the rest of this module works on data-blocks it is handed
+
+    me = bpy.data.meshes.new(name)
+    positions = np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3)
+    me.vertices.add(len(positions))
+    write_positions(me, positions)
+    return me

@@ -25,7 +25,8 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from .. import dec
 from . import blender_mesh
-from .smooth import MESH_ERROR_HINTS, _enter_edit_mode, laplacian_enum_items, target_objects
+from .smooth import (MERGE_HINT, MESH_ERROR_HINTS, _enter_edit_mode, laplacian_enum_items, target_objects,
+                     zero_length_edge)
 
 GAUSSIAN_ATTRIBUTE = "dec_gaussian"
 MEAN_ATTRIBUTE = "dec_mean"
@@ -174,7 +175,7 @@ them as attributes, with a diverging colour map for the viewport and the Gauss-B
             try:
                 results.append(self._measure(ob))
             except dec.MeshError as exc:
-                hint = MESH_ERROR_HINTS.get(exc.kind)
+                hint = MESH_ERROR_HINTS.get(exc.kind, "").replace("DEC Smooth", self.bl_label)
                 self.report({'ERROR'}, f"{ob.name}: cannot measure this mesh: {exc}"
                                        + (f". {hint}" if hint else ""))
                 return {'CANCELLED'}
@@ -193,6 +194,9 @@ them as attributes, with a diverging colour map for the viewport and the Gauss-B
         me = ob.data
         mesh = dec.PolyMesh.from_csr(blender_mesh.read_target_positions(ob), *blender_mesh.read_faces(me),
                                      drop_unused=True)
+        short = zero_length_edge(mesh)
+        if short:               # the corner angles there are 0/0: the angle defect would be noise
+            raise ValueError(f"{short}, so the corner angles there are undefined. {MERGE_HINT}")
         angles = self.angles.lower()
         gaussian = dec.curvature.gaussian(mesh, angles=angles)
         mean = dec.curvature.mean(mesh, laplacian=self.laplacian)

@@ -21,6 +21,9 @@ Thin glue: read each spline's control points (blender_mesh) -> ``dec.curves`` ->
   into stable sub-steps.
 * All-or-nothing: every spline of every selected curve is computed first; an ERROR (naming the
   object, the spline and the point, e.g. a spline with fewer than 3 points) leaves all as they were.
+  Curvature Flow and Curve Shortening also stop with an ERROR when a step collapses points onto each
+  other or grows the curve more than MAX_GROWTH times (the bending flow expands closed curves
+  without bound at large Steps x Time Step).
 """
 
 import time
@@ -50,6 +53,14 @@ HANDLES = [
 ]
 
 MAX_STEPS = 10000
+
+#: Guards on the position flows, checked after every step: a result larger than MAX_GROWTH times
+#: the input (the bending flow expands closed curves, slowly at first and then without bound: 10^4
+#: steps made a 12-point circle 6e9 times as large, then overflowed) or with an edge shorter than
+#: MIN_EDGE mean input edge lengths (curve shortening collapses points onto each other, after
+#: which its stable step vanishes and the flow stalls for hours) is refused, nothing written.
+MAX_GROWTH = 10.0
+MIN_EDGE = 1e-6
 
 
 def target_curves(context):
@@ -107,6 +118,22 @@ def moved_handles(old, new, closed, handles):
     control polygon's direction at that point, added to the new point."""
     r = rotations_between(polygon_tangents(old, closed), polygon_tangents(new, closed))
     return new + np.einsum("nij,nj->ni", r, handles - old)
+
+
+def _check_step(x, closed, size, unit, step):
+    """CurveError when the flow has collapsed points or blown the curve up (MIN_EDGE, MAX_GROWTH)."""
+    lengths = np.linalg.norm(np.roll(x, -1, axis=0) - x if closed else np.diff(x, axis=0), axis=1)
+    i = int(np.argmin(lengths))
+    after = f"after {step} step{'s' * (step != 1)}"
+    if not lengths[i] > MIN_EDGE * unit:
+        raise dec.curves.CurveError(
+            f"{after} points {i} and {(i + 1) % len(x)} coincide: the flow is collapsing the curve; "
+            f"use fewer Steps or a smaller Time Step", index=i)
+    growth = np.ptp(x, axis=0).max() / size
+    if not growth <= MAX_GROWTH:
+        raise dec.curves.CurveError(
+            f"{after} the curve is {growth:.3g} times as large as it was: the flow expands it without "
+            f"bound at these settings; use fewer Steps or a smaller Time Step")
 
 
 class _Spline:
@@ -195,6 +222,11 @@ only the selected points move)"""
                 self.report({'ERROR'}, f"{job.ob.name}: spline {job.index}: cannot smooth it: {exc} "
                                        f"(nothing was changed)")
                 return {'CANCELLED'}
+            except ArithmeticError as exc:      # overflow in the core: as unstable as a non-finite result
+                self.report({'ERROR'}, f"{job.ob.name}: spline {job.index}: the flow became unstable "
+                                       f"({type(exc).__name__}: {exc}), nothing was changed; try a "
+                                       f"smaller Time Step or fewer Steps")
+                return {'CANCELLED'}
             if not np.isfinite(job.result).all():
                 self.report({'ERROR'}, f"{job.ob.name}: spline {job.index}: the flow became unstable, "
                                        f"nothing was changed; try a smaller Time Step")
@@ -242,9 +274,11 @@ only the selected points move)"""
             return curves.isometric_curvature_flow(co, dt, self.steps, closed=closed, fixed=fixed)
         flow = "bending" if self.method == 'POSITIONS' else "shortening"
         x = co
-        for _ in range(self.steps):
+        size, unit = np.ptp(co, axis=0).max(), curves.edge_lengths(co, closed).mean()
+        for step in range(1, self.steps + 1):
             dt = self.time_step * curves.stable_time_step(x, closed, flow)
             x = curves.curvature_flow(x, dt, 1, closed=closed, flow=flow, fixed=fixed)
+            _check_step(x, closed, size, unit, step)
         return x
 
     def _write(self, job):

@@ -14,7 +14,7 @@ from bpy.props import BoolProperty, EnumProperty
 
 from .. import dec
 from . import blender_mesh
-from .smooth import laplacian_enum_items
+from .smooth import MERGE_HINT, laplacian_enum_items, zero_length_edge
 
 TEXT_NAME = "DEC Laplacian Report"
 NULL_MODE_ATTRIBUTE = "dec_null_mode"
@@ -70,12 +70,20 @@ positive weights, definiteness, spurious null modes) on the active mesh and writ
             self.report({'ERROR'}, f"{ob.name}: the mesh has no faces")
             return {'CANCELLED'}
         start = time.perf_counter()
+        mesh = None
         try:
             mesh = dec.PolyMesh.from_csr(blender_mesh.read_positions(me), *blender_mesh.read_faces(me),
                                          drop_unused=True)
             rep = dec.laplacian_report(mesh, self.laplacian)
             mode = dec.laplacians.spurious_null_mode(mesh, self.laplacian) if self.store_null_mode else None
-        except (dec.MeshError, dec.SolverError, ValueError) as exc:
+        except dec.MeshError as exc:
+            self.report({'ERROR'}, f"{ob.name}: cannot measure this mesh: {exc}")
+            return {'CANCELLED'}
+        except (dec.SolverError, ValueError) as exc:
+            short = zero_length_edge(mesh)       # the usual cause: some Laplacians divide by lengths
+            if short:
+                exc = (f"{short}, which the {dec.LAPLACIANS[self.laplacian].label} Laplacian cannot "
+                       f"handle ({exc}). {MERGE_HINT}")
             self.report({'ERROR'}, f"{ob.name}: cannot measure this mesh: {exc}")
             return {'CANCELLED'}
         rep["mesh"] = ob.name

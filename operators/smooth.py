@@ -60,6 +60,24 @@ MESH_ERROR_HINTS = {
     "index_range": _INVALID_DATA_HINT,
 }
 
+#: Where to fix coincident vertices (see :func:`zero_length_edge`).
+MERGE_HINT = "Mesh > Clean Up > Merge by Distance merges them"
+
+
+def zero_length_edge(mesh):
+    """The text "edge a-b has zero length (vertices a and b coincide; n such edges)" for a
+    dec.PolyMesh with edges shorter than 1e-9 mean edge lengths (vertex numbers as in Blender), else
+    None: the usual cause of a Laplacian, inner product or time step that is not finite."""
+    if mesh is None:
+        return None
+    short = np.flatnonzero(mesh.edge_lengths <= 1e-9 * mesh.mean_edge_length)
+    if not short.size:
+        return None
+    a, b = (int(i) for i in mesh.vertex_ids[mesh.edges[short[0]]])
+    return (f"edge {a}-{b} has zero length (vertices {a} and {b} coincide; {short.size} such "
+            f"edge{'s' * (short.size != 1)})")
+
+
 #: The most iterations the operator runs (the property's hard maximum; Blender clamps larger
 #: requests). An implicit step of Time Step 1 diffuses about one edge length, so 1,000 steps have
 #: long reached the steady state (or collapsed the mesh); measured 2.5 ms per step on a 16-vertex

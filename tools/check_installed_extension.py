@@ -172,12 +172,40 @@ def smoke_dec_laplacian_report(addon, op):
     return f"text {text_name!r}: {len(body.splitlines())} lines"
 
 
+def smoke_dec_advect(addon, op):
+    """A colour on the sphere, baked along the rotation about Z; the playback must evaluate."""
+    import bpy
+    import numpy as np
+    ob = _sphere()
+    p = _positions(ob)
+    col = ob.data.color_attributes.new("Col", 'FLOAT_COLOR', 'POINT')
+    col.data.foreach_set("color", np.c_[0.5 + 0.5 * p, np.ones(len(p))].astype(np.float32).ravel())
+    result = op(target="COLOR:Col", frame_start=1, frame_end=5, steps_per_frame=2, dt=0.05)
+    if result != {'FINISHED'}:
+        raise SmokeFail(f"returned {result}")
+    carriers = [o for o in bpy.data.objects if o != ob]
+    if len(carriers) != 1 or not carriers[0].hide_render:
+        raise SmokeFail(f"expected one hidden carrier, got {[o.name for o in carriers]}")
+    bpy.context.scene.frame_set(4)
+    me = ob.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+    attr = me.attributes.get("dec_advected")
+    if attr is None:
+        raise SmokeFail("the evaluated mesh has no 'dec_advected' attribute")
+    c = np.empty(4 * len(attr.data), np.float32)
+    attr.data.foreach_get("color", c)
+    moved = float(np.abs(c.reshape(-1, 4)[:, :3] - (0.5 + 0.5 * p)).max())
+    if not np.isfinite(c).all() or moved < 1e-3:
+        raise SmokeFail(f"frame 4 does not show an advected colour (max change {moved:.2e})")
+    return f"5 frames baked, frame 4 plays back (max colour change {moved:.3f})"
+
+
 #: bl_idname -> check(addon module, operator): runs the operator once, raises SmokeFail when the
 #: result is wrong and returns a one-line detail otherwise. Add an entry when an operator needs more
 #: than a plain UV sphere (a vertex group, a selection, another object type) or deserves a result check.
 SMOKE_CHECKS = {
     "mesh.dec_smooth": smoke_dec_smooth,
     "mesh.dec_laplacian_report": smoke_dec_laplacian_report,
+    "mesh.dec_advect": smoke_dec_advect,
 }
 
 

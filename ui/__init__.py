@@ -4,7 +4,8 @@ import bpy
 
 from . import menus, panels
 
-classes = (panels.DEC_PG_smooth_settings, panels.VIEW3D_PT_dec_smooth, panels.VIEW3D_PT_dec_curvature)
+classes = (panels.DEC_PG_smooth_settings, panels.VIEW3D_PT_dec_smooth, panels.VIEW3D_PT_dec_curvature,
+           panels.VIEW3D_PT_dec_hodge)
 
 
 def register():

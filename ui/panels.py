@@ -8,7 +8,7 @@ with the .blend) and its button runs ``mesh.dec_smooth`` with them; after a run,
 
 import bpy
 
-from ..operators import curvature, curve_smooth, laplacian_report, smooth
+from ..operators import curvature, curve_smooth, hodge, hodge_arrows, laplacian_report, smooth
 
 
 class DEC_PG_smooth_settings(bpy.types.PropertyGroup):
@@ -82,3 +82,29 @@ class VIEW3D_PT_dec_curvature(bpy.types.Panel):
             col.operator(curvature.MESH_OT_dec_curvature.bl_idname, text="Curvature Map", icon='VPAINT_HLT')
         if context.mode in {'OBJECT', 'EDIT_CURVE'}:
             col.operator(curve_smooth.CURVE_OT_dec_smooth.bl_idname, text="Smooth Curve", icon='MOD_CURVE')
+
+
+class VIEW3D_PT_dec_hodge(bpy.types.Panel):
+    """Helmholtz-Hodge decomposition of vector fields (settings in the redo panel); with the
+    arrows modifier on the active object, its one field that picks the drawn attribute."""
+
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "DEC"
+    bl_label = "Vector Fields"
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode == 'OBJECT'
+
+    def draw(self, context):
+        col = self.layout.column()
+        col.operator(hodge.MESH_OT_dec_hodge_decompose.bl_idname, text="Hodge Decomposition", icon='FORCE_VORTEX')
+        col.operator("mesh.dec_advect", text="Lie Advection (bake)", icon='FORCE_WIND')
+        ob = context.active_object
+        mod = ob.modifiers.get(hodge_arrows.MODIFIER_NAME) if ob is not None else None
+        if mod is not None and mod.type == 'NODES' and mod.node_group is not None:
+            ids = hodge_arrows.input_identifiers(mod.node_group)
+            for name in ("Attribute", "Scale"):
+                if ids.get(name) in mod:
+                    col.prop(mod, f'["{ids[name]}"]', text=f"Arrows {name}")

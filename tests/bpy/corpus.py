@@ -1,23 +1,35 @@
-"""The bad-input corpus of issue 7 ("Real meshes are messy"), built in code.
+"""The bad-input corpus of issue 7 ("Real meshes are messy"), built in code, for every operator.
 
-Every :class:`Case` builds its scene with the Blender API (``Mesh.from_pydata`` and, where
-Blender's own tools cannot make the input, low-level attribute writes), names the documented
-outcome of DEC Smooth on it and the property that outcome must have:
+Every :class:`Case` builds its scene with the Blender API (``Mesh.from_pydata``, curve splines and,
+where Blender's own tools cannot make the input, low-level attribute writes), names the operator
+(``operator``, a bpy.ops path), its documented outcome on that input and the property that outcome
+must have:
 
-* ``WORKED``  — FINISHED; the result is finite and ``check`` asserts a property of it;
+* ``WORKED``  — FINISHED; the result is finite and ``check`` asserts a property of it (each
+  operator also has a generic sanity check in tests/bpy/test_robustness.py: the report text is the
+  core's report, the curvature attributes are the core's values, the spline points the core's flow);
 * ``ERROR``   — CANCELLED with an ERROR report matching ``message`` (the caller gets
-  RuntimeError("Error: ...")), every mesh exactly as it was;
+  RuntimeError("Error: ...")), every object and data-block exactly as it was;
 * ``NOTHING`` — nothing to do (no faces, nothing selected, every vertex fixed): CANCELLED with a
-  WARNING matching ``message``, every mesh exactly as it was;
+  WARNING matching ``message``, everything exactly as it was;
 * ``POLL``    — the operator is not available (poll fails with the message ``message``).
 
 tests/bpy/test_robustness.py runs every case, snapshots every object before and after (every mesh
-attribute including topology, UV maps, shape keys, vertex groups, materials; the object's
-modifiers, transform, selection and mode) and checks that only what the outcome allows changed.
-``fix`` cases also apply the fix the ERROR message suggests and check that DEC Smooth then works.
+attribute including topology, UV maps, shape keys, vertex groups, materials, the active colour /
+attribute / UV map; every spline and control point of a curve; the object's modifiers, transform,
+selection and mode) and the data-blocks (names of every kind, text contents), and checks that only
+the operator's designated outputs changed (test_robustness.OUTPUTS). ``fix`` cases also apply the
+fix the ERROR message suggests and check that the operator then works.
 
-Add the cases of every new operator here (issue 7: "extend the corpus with each").
+The sections: ``SMOOTH_CASES`` (mesh.dec_smooth); the same mesh inputs for the other mesh operators
+(``reuse``: every DEC Smooth input except those in ``SMOOTH_ONLY``, which exercise one of DEC
+Smooth's own settings), each followed by the operator's own extreme settings and forced failures
+(``REPORT_CASES``, ``CURVATURE_CASES``, ``HODGE_CASES``, ``ADVECT_CASES``); ``CURVE_CASES``
+(curve.dec_smooth). A new operator gets its cases here (``OTHER_CASES``, issue 7: "extend the corpus
+with each"), its designated outputs in test_robustness.OUTPUTS and its name in ``LABELS``; the test
+suite fails while a registered operator has none.
 """
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -30,6 +42,11 @@ DATA = Path(__file__).parents[1] / "data"
 SHARED_MESHES = Path(__file__).parents[2] / ".." / "shared" / "meshes"
 
 WORKED, ERROR, NOTHING, POLL = "worked", "error", "nothing", "poll"
+
+#: The add-on's operators (bpy.ops paths). Every registered one must have cases here
+#: (tests/bpy/test_robustness.py::test_every_registered_operator_has_corpus_cases).
+SMOOTH, REPORT, CURVATURE, CURVE_SMOOTH = ("mesh.dec_smooth", "mesh.dec_laplacian_report",
+                                           "mesh.dec_curvature", "curve.dec_smooth")
 
 
 @dataclass
@@ -46,6 +63,11 @@ class Case:
     note: str = ""                   # how Blender stores it, what was repaired, ...
     requires: Optional[Path] = None   # skipped when this file is missing
     operator: str = "mesh.dec_smooth"   # the operator under test (bpy.ops path)
+
+    @property
+    def id(self):
+        """Unique over the corpus (the same input is a case of several operators)."""
+        return f"{self.operator}: {self.name}"
 
 
 def setup(smoothed=(), **kwargs):
@@ -85,7 +107,8 @@ def select_only(env, *objects):
 
 def decorate_mesh(ob, seed=0):
     """Give a mesh the data a real asset carries, so the snapshots prove none of it is lost: a UV
-    map, point / edge / face / corner attributes, a vertex group with weights and a material."""
+    map, point / edge / face / corner attributes, corner and point colours, a vertex group with
+    weights and a material."""
     me = ob.data
     rng = np.random.default_rng(seed)
     nv, ne, nf, nl = len(me.vertices), len(me.edges), len(me.polygons), len(me.loops)
@@ -103,6 +126,9 @@ def decorate_mesh(ob, seed=0):
     paint = me.color_attributes.new("paint", 'FLOAT_COLOR', 'CORNER')
     if nl:
         paint.data.foreach_set("color", rng.random(4 * nl, dtype=np.float32))
+    tint = me.color_attributes.new("tint", 'FLOAT_COLOR', 'POINT')     # vertex colours (DEC Lie Advection's input)
+    if nv:
+        tint.data.foreach_set("color", rng.random(4 * nv, dtype=np.float32))
     group = ob.vertex_groups.new(name="deform")
     for i in range(0, nv, 3):
         group.add([i], float(rng.random()), 'REPLACE')
@@ -818,7 +844,7 @@ _FAILED = r"smoothing failed, nothing was changed \((iteration \d+: )?(" \
 _INVALID = ("Blender stores it (Mesh.from_pydata does not validate; Blender's own tools never make it); "
             "Mesh.validate() deletes such faces")
 
-CASES = [
+SMOOTH_CASES = [
     # -- empty and tiny inputs
     Case("empty mesh", "mesh with no vertices, edges or faces", b_empty, NOTHING, "the mesh has no faces"),
     Case("vertices only", "5 vertices, no edges or faces", b_vertices_only, NOTHING, "the mesh has no faces"),
@@ -957,3 +983,1040 @@ CASES = [
          "research-only: read in place, never copied)", b_bunny, WORKED, check=c_bunny,
          requires=SHARED_MESHES / "stanford-bunny.obj"),
 ]
+
+_SMOOTH_BY_NAME = {c.name: c for c in SMOOTH_CASES}
+
+
+# ======================================================================= the other mesh operators
+#
+# The same messy meshes go through mesh.dec_laplacian_report and mesh.dec_curvature. Only the
+# DEC Smooth cases below are left out: they exercise one of DEC Smooth's own settings or its own
+# solver and flow guards; each operator's own settings and failure modes follow its shared cases.
+
+SMOOTH_ONLY = {
+    "single face, free boundary": "Fix Boundary is a DEC Smooth setting",
+    "1-face-wide strip, free boundary": "Fix Boundary is a DEC Smooth setting",
+    "bilinear_nonplanar.obj, free boundary": "Fix Boundary is a DEC Smooth setting",
+    "every vertex pinned": "the pin group is a DEC Smooth setting",
+    "Time Step 0": "Time Step is a DEC Smooth setting",
+    "Time Step 1e9, open mesh": "Time Step is a DEC Smooth setting",
+    "Time Step 1e9, closed mesh": "Time Step is a DEC Smooth setting",
+    "Time Step 1e9 + Preserve Volume": "Time Step and Preserve Volume are DEC Smooth settings",
+    "Iterations 0": "Iterations is a DEC Smooth setting",
+    "Iterations 10^4": "Iterations is a DEC Smooth setting",
+    "solver: ill-conditioned system": "DEC Smooth's linear solves",
+    "solver: PV, Time Step 1e9": "DEC Smooth's linear solves",
+    "solver: no convergence (forced)": "DEC Smooth's linear solves",
+    "solver: flow degenerates (forced)": "DEC Smooth's flow",
+    "solver: NaN result (forced)": "DEC Smooth's result guard",
+    "solver: blown-up result (forced)": "DEC Smooth's result guard",
+    "solver: collapsed result (forced)": "DEC Smooth's result guard",
+    "shape keys, New Shape Key output": "Output is a DEC Smooth setting",
+}
+
+#: Input descriptions of shared cases that name a DEC Smooth setting.
+_NEUTRAL_INPUT = {
+    "single face": "one non-planar quad",
+    "1-face-wide strip": "8x1 quad strip with z noise",
+    "every vertex on the boundary": "ring of 16 quads, 1 face wide",
+    "bilinear_nonplanar.obj": "2 separate non-planar quads",
+}
+
+
+def reuse(name, operator, expect, message="", **fields):
+    """The DEC Smooth case ``name``'s input (build, description, required file) as a case of
+    ``operator`` with its own outcome; ``fields`` override anything (input, build, props, ...)."""
+    c = _SMOOTH_BY_NAME[name]
+    fields = {"input": _NEUTRAL_INPUT.get(name, c.input), "build": c.build, "requires": c.requires,
+              **fields}
+    return Case(name, fields.pop("input"), fields.pop("build"), expect, message, operator=operator,
+                **fields)
+
+
+def f32(a):
+    return np.asarray(a, dtype=np.float32).astype(np.float64)
+
+
+def laplacian_names():
+    """The Laplacian registry, as the operators' menus list it (dec.LAPLACIANS, without Blender)."""
+    import dec                                        # tests/conftest.py put the repository on sys.path
+    return list(dec.LAPLACIANS)
+
+
+def b_forced_core(path, kind, message="forced in the test", build=None):
+    """``build`` (default: a noisy grid) with ``env.core.<path>`` patched: ``kind`` "raise" makes it
+    raise SolverError(message), "nan" makes its result's ``pointwise`` (and ``integrated``) NaN at
+    the first interior vertex."""
+    def make(env):
+        s = (build or b_plain_grid)(env)
+        owner_path, _, attr = path.rpartition(".")
+        owner = env.core
+        for part in filter(None, owner_path.split(".")):
+            owner = getattr(owner, part)
+        real = getattr(owner, attr)
+
+        def raising(*args, **kwargs):
+            raise env.core.SolverError(message)
+
+        def nan(mesh, *args, **kwargs):
+            out = real(mesh, *args, **kwargs)
+            i = int(np.flatnonzero(~mesh.boundary_vertices)[0])
+            for field_name in ("pointwise", "integrated"):
+                getattr(out, field_name)[i] = np.nan
+            return out
+
+        s.patches = [(owner, attr, {"raise": raising, "nan": nan}[kind])]
+        return s
+    return make
+
+
+# ---------------------------------------------------------------------------------------- mesh.dec_laplacian_report
+
+_REPORT_TEXT = "DEC Laplacian Report"
+
+
+def report_row(env, ob):
+    """The row of the report text for ``ob`` (the report's Markdown table)."""
+    text = env.bpy.data.texts[_REPORT_TEXT].as_string()
+    rows = [line for line in text.splitlines() if line.startswith(f"| {ob.name} |")]
+    assert len(rows) == 1, text
+    return rows[0]
+
+
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?", re.I)
+
+
+def rows_agree(got, want, skip_first=False):
+    """Two report rows agree: the same words, and numbers equal to the 2 digits printed (or both
+    at round-off level, below 1e-10)."""
+    cells = [c.strip() for c in got.strip("|").split("|")][skip_first:]
+    expected = [c.strip() for c in want.strip("|").split("|")][skip_first:]
+    if len(cells) != len(expected):
+        return False
+    for a, b in zip(cells, expected):
+        if _NUMBER.sub("#", a) != _NUMBER.sub("#", b):
+            return False
+        for x, y in zip(map(float, _NUMBER.findall(a)), map(float, _NUMBER.findall(b))):
+            if not (abs(x) < 1e-10 and abs(y) < 1e-10 or abs(x - y) <= 0.06 * max(abs(x), abs(y))):
+                return False
+    return True
+
+
+def c_null_mode_in_kernel(env, s):
+    """The stored mode is a (non-trivial) null vector of PV's Delta_0 on this mesh."""
+    me = s.ob.data
+    mode = env.bm._attribute_array(me.attributes["dec_null_mode"]).astype(np.float64)
+    mesh = env.core.PolyMesh.from_csr(positions(env, s.ob), *csr(env, s.ob), drop_unused=True)
+    L, _ = env.core.LAPLACIANS["pv"](mesh)
+    assert np.abs(L @ mode[mesh.vertex_ids]).max() < 1e-5 * abs(L).sum(axis=1).max()
+    assert np.abs(mode).max() == pytest_approx(1.0) and np.std(mode) > 0.1
+    return "the stored mode is a non-trivial null vector of PV's Delta_0 (|L u| < 1e-5 |L|, max |u| = 1)"
+
+
+def pytest_approx(value, rel=1e-6):
+    import pytest
+    return pytest.approx(value, rel=rel)
+
+
+def c_report_linear_precision(env, s):
+    assert "LIN holds" in s.reports, s.reports
+    return "flat mesh with a 180 degree corner: the report says LIN holds"
+
+
+def c_report_basis(env, s):
+    return ("measures the mesh's own positions (the Basis key), as the Laplacian's properties are "
+            "about the mesh, not the active key 'Bump'")
+
+
+def b_scaled_report(scale):
+    """A noisy grid at x ``scale`` (active) beside the same grid at unit size."""
+    def build(env):
+        p, faces, _ = grid_arrays(8, noise=0.05, seed=7)
+        unit = link(env, "Unit grid", p, faces)
+        scaled = link(env, "Scaled grid", p * scale, faces)
+        select_only(env, scaled, unit)
+        return setup([scaled], ob=scaled, unit=unit, scale=scale)
+    return build
+
+
+def c_report_scaled(env, s):
+    mesh = env.core.PolyMesh.from_csr(positions(env, s.unit), *csr(env, s.unit), drop_unused=True)
+    rep = env.core.laplacian_report(mesh, env.core.smoothing.DEFAULT_LAPLACIAN)
+    rep["mesh"] = s.ob.name
+    assert rows_agree(report_row(env, s.ob), env.core.format_report_rows([rep])[-1])
+    return f"scale-invariant: the report at x {s.scale:g} equals the report at unit size"
+
+
+def b_grid_with_attribute(name, domain, kind, fill=1):
+    """A noisy grid that already has the attribute ``name`` (``kind`` on ``domain``)."""
+    def build(env):
+        s = b_plain_grid(env)
+        me = s.ob.data
+        attribute = me.attributes.new(name, kind, domain)
+        n = len(attribute.data)
+        attribute.data.foreach_set("value", np.full(n, fill, dtype=np.float32 if kind == 'FLOAT' else np.int32))
+        return s
+    return build
+
+
+def c_stale_mode_removed(env, s):
+    assert "dec_null_mode" not in s.ob.data.attributes
+    return "no spurious null mode: the stale 'dec_null_mode' of an earlier run is removed"
+
+
+def c_mode_replaces_user_attribute(env, s):
+    attribute = s.ob.data.attributes["dec_null_mode"]
+    assert (attribute.domain, attribute.data_type) == ('POINT', 'FLOAT')
+    return ("an INT face attribute of that name is replaced by the FLOAT point attribute (the name is "
+            "the operator's output)")
+
+
+def c_mode_not_stored(env, s):
+    assert "dec_null_mode" not in s.ob.data.attributes
+    return "Store Null Mode off: PV has a null mode, none is stored; only the text changes"
+
+
+def b_existing_texts(env):
+    s = b_plain_grid(env)
+    old = env.bpy.data.texts.new(_REPORT_TEXT)
+    old.write("an earlier report\n")
+    notes = env.bpy.data.texts.new("Notes")
+    notes.write("the artist's own notes\n")
+    return s
+
+
+def c_text_replaced(env, s):
+    text = env.bpy.data.texts[_REPORT_TEXT].as_string()
+    assert "an earlier report" not in text and env.bpy.data.texts["Notes"].as_string() == "the artist's own notes\n"
+    assert len(env.bpy.data.texts) == 2
+    return "the earlier report text is replaced, not duplicated; the text 'Notes' is untouched"
+
+
+#: Which Laplacians the report can measure on a mesh with a zero-length edge (the others divide by
+#: edge lengths). test_every_laplacian_has_a_zero_length_edge_case keeps it in step with the registry.
+REPORT_ON_ZERO_LENGTH_EDGE = {"pv": WORKED, "pv_stable": ERROR, "aw11": ERROR, "degoes20": WORKED,
+                              "bunge20": ERROR, "cotan": ERROR, "umbrella": WORKED,
+                              "scale_umbrella": ERROR, "mean_value": WORKED}
+
+_R_INVALID = dict(fix=fix_validate)
+REPORT_CASES = [
+    reuse("empty mesh", REPORT, ERROR, r"Empty mesh: the mesh has no faces"),
+    reuse("vertices only", REPORT, ERROR, r"Point cloud: the mesh has no faces"),
+    reuse("single face", REPORT, WORKED),
+    reuse("isolated vertices", REPORT, WORKED, note="repair: unused vertices are left out of the Laplacian"),
+    reuse("loose edges", REPORT, WORKED, note="repair: loose edges are ignored"),
+    reuse("face with a repeated vertex", REPORT, ERROR, r"face 5 repeats vertex \d+", **_R_INVALID),
+    reuse("face with 2 vertices", REPORT, ERROR, r"face 16 has 2 vertices; a face needs at least 3", **_R_INVALID),
+    reuse("corner index out of range", REPORT, ERROR, r"face 5 uses vertex index 999, outside 0\.\.24",
+          **_R_INVALID),
+    reuse("duplicate faces", REPORT, ERROR, r"faces 6 and 16 use the same vertices", fix=fix_interior_faces),
+    reuse("one flipped face", REPORT, ERROR, r"face 27 is wound opposite to the other 63 faces",
+          fix=fix_recalculate_outside),
+    reuse("zero-area sliver", REPORT, ERROR, r"face 16 has zero area", fix=fix_degenerate_dissolve),
+    reuse("collinear face", REPORT, ERROR, r"face 16 has zero area \(degenerate or collinear vertices "
+                                           r"\[25, 26, 27, 28\]\)", fix=fix_degenerate_dissolve),
+    reuse("collinear vertices in a face", REPORT, WORKED, check=c_report_linear_precision),
+    reuse("coincident vertices (unmerged seam)", REPORT, WORKED),
+    reuse("coincident vertices (zero-length edge)", REPORT, ERROR,
+          r"edge 30-31 has zero length \(vertices 30 and 31 coincide; 1 such edge\), which the PV "
+          r"stabilised Laplacian cannot handle .*Merge by Distance", fix=fix_merge_by_distance,
+          note="the default Laplacian divides by edge lengths; see the per-Laplacian cases below"),
+    reuse("NaN coordinate", REPORT, ERROR, r"vertex 7 has a non-finite coordinate \(.*nan"),
+    reuse("inf coordinate", REPORT, ERROR, r"vertex 7 has a non-finite coordinate \(.*inf"),
+    reuse("NaN on a loose vertex", REPORT, ERROR, r"vertex 25 has a non-finite coordinate"),
+    reuse("1e-8 scale", REPORT, WORKED, input="noisy grid at x 1e-8 (active) and at unit size",
+          build=b_scaled_report(1e-8), check=c_report_scaled),
+    reuse("1e8 scale", REPORT, WORKED, input="noisy grid at x 1e8 (active) and at unit size",
+          build=b_scaled_report(1e8), check=c_report_scaled),
+    reuse("1-face-wide strip", REPORT, WORKED),
+    reuse("every vertex on the boundary", REPORT, WORKED),
+    reuse("non-mesh objects", REPORT, POLL, "Needs an active mesh object"),
+    reuse("nothing selected", REPORT, POLL, "Needs an active mesh object"),
+    reuse("mesh and curve selected", REPORT, POLL, "Needs an active mesh object",
+          note="the report measures the active object, here the curve"),
+    reuse("Edit Mode, nothing selected", REPORT, POLL, "Works in Object Mode"),
+    reuse("Edit Mode, half selected", REPORT, POLL, "Works in Object Mode"),
+    reuse("two objects, one mesh", REPORT, WORKED),
+    reuse("modifiers", REPORT, WORKED, note="measures the mesh's own data, below the modifiers"),
+    reuse("shape keys", REPORT, WORKED, check=c_report_basis),
+    reuse("one bad object among good ones", REPORT, WORKED,
+          input="noisy grid (active) + a non-manifold fin, both selected",
+          note="only the active object is measured; the fin is not touched"),
+    reuse("catmark_fan.obj", REPORT, ERROR, r"edge (\d+)-(\d+) is shared by 3 faces .*not manifold",
+          fix=check_non_manifold_shown),
+    reuse("moebius.obj", REPORT, ERROR, r"not orientable \(one-sided, like a Moebius strip"),
+    reuse("catmark_nonquads.obj", REPORT, WORKED),
+    reuse("suzanne.obj", REPORT, WORKED),
+    reuse("bilinear_nonplanar.obj", REPORT, WORKED),
+    reuse("stanford-bunny.obj", REPORT, WORKED,
+          note="above 3,000 vertices the spurious kernel is not computed (the report says so)"),
+    # -- its own settings
+    Case("PV: null mode stored", "noisy 8x8 grid, laplacian=pv (it has hourglass modes)", b_plain_grid, WORKED,
+         props=dict(laplacian="pv"), check=c_null_mode_in_kernel, operator=REPORT),
+    Case("PV, Store Null Mode off", "noisy 8x8 grid, laplacian=pv, store_null_mode=False", b_plain_grid, WORKED,
+         props=dict(laplacian="pv", store_null_mode=False), check=c_mode_not_stored, operator=REPORT),
+    Case("stale null mode", "noisy grid with a 'dec_null_mode' from an earlier run, default Laplacian",
+         b_grid_with_attribute("dec_null_mode", 'POINT', 'FLOAT'), WORKED, check=c_stale_mode_removed,
+         operator=REPORT),
+    Case("'dec_null_mode' taken by a user attribute", "noisy grid with an INT face attribute 'dec_null_mode', "
+         "laplacian=pv", b_grid_with_attribute("dec_null_mode", 'FACE', 'INT', 3), WORKED,
+         props=dict(laplacian="pv"), check=c_mode_replaces_user_attribute, operator=REPORT),
+    Case("report text exists", "noisy grid; a text 'DEC Laplacian Report' from an earlier run and a text "
+         "'Notes'", b_existing_texts, WORKED, check=c_text_replaced, operator=REPORT),
+    Case("solver: eigen-solver fails (forced)", "noisy grid; dec.laplacian_report raises SolverError (patched)",
+         b_forced_core("laplacian_report", "raise", "ARPACK did not converge (forced in the test)"), ERROR,
+         r"Grid: cannot measure this mesh: ARPACK did not converge \(forced in the test\)", operator=REPORT),
+] + [
+    Case(f"zero-length edge, Laplacian {name}", f"noisy grid, interior vertex 31 on vertex 30, laplacian={name}",
+         b_zero_length_edge, REPORT_ON_ZERO_LENGTH_EDGE.get(name, "unknown: add it to REPORT_ON_ZERO_LENGTH_EDGE"),
+         r"edge 30-31 has zero length \(vertices 30 and 31 coincide; 1 such edge\), which the .* Laplacian "
+         r"cannot handle" if REPORT_ON_ZERO_LENGTH_EDGE.get(name) == ERROR else "",
+         props=dict(laplacian=name), operator=REPORT,
+         note="a faithful measurement of a Laplacian that breaks there: NULL (L 1 = 0) fails"
+              if name == "mean_value" else "")
+    for name in laplacian_names() if name != "pv_stable"
+]
+
+
+# ---------------------------------------------------------------------------------------- mesh.dec_curvature
+
+def c_curvature_loose(env, s):
+    return "loose vertices and edges get 0 (undefined there); the faces' values are the core's"
+
+
+def c_flat_curvature(env, s):
+    for name in ("dec_gaussian", "dec_mean"):
+        values = env.bm._attribute_array(s.ob.data.attributes[name])
+        assert np.abs(values).max() < 1e-5, (name, np.abs(values).max())
+    return "flat mesh with a 180 degree corner: K = H = 0 everywhere (< 1e-5)"
+
+
+def c_curvature_scaled(env, s):
+    worst = 0.0
+    for unit, scaled in s.pairs:
+        for name, power in (("dec_gaussian", 2), ("dec_mean", 1), ("dec_dihedral_mean", -1)):
+            u = env.bm._attribute_array(unit.data.attributes[name]).astype(np.float64)
+            v = env.bm._attribute_array(scaled.data.attributes[name]).astype(np.float64) * s.scale ** power
+            worst = max(worst, np.abs(u - v).max() / max(np.abs(u).max(), 1e-30))
+    assert worst < 1e-4, worst
+    return (f"scale-invariant: K x s^2, H x s and the dihedral measure / s equal the unit-scale values "
+            f"(open grid and closed cage), max difference {worst:.1e} of the largest")
+
+
+def c_curvature_active_key(env, s):
+    return "measured on the active shape key 'Bump' (what the viewport shows); the keys are untouched"
+
+
+def c_gauss_bonnet(env, s):
+    mesh = env.core.PolyMesh.from_csr(positions(env, s.ob), *csr(env, s.ob), drop_unused=True)
+    gb = env.core.curvature.gauss_bonnet(mesh)
+    k = env.bm._attribute_array(s.ob.data.attributes["dec_gaussian"]).astype(np.float64)
+    interior = ~mesh.boundary_vertices
+    total = float((k[mesh.vertex_ids] * mesh.vertex_areas)[interior].sum())
+    assert abs(total + gb["boundary_turning"] - gb["two_pi_chi"]) < 1e-4 * abs(gb["two_pi_chi"])
+    return (f"Gauss-Bonnet from the stored values: sum K A + boundary turning = 2 pi chi (chi = {gb['chi']}) "
+            f"to 1e-4")
+
+
+def c_projected_exact(env, s):
+    mesh = env.core.PolyMesh.from_csr(positions(env, s.ob), *csr(env, s.ob), drop_unused=True)
+    gb = env.core.curvature.gauss_bonnet(mesh, angles="projected")
+    k = env.bm._attribute_array(s.ob.data.attributes["dec_gaussian"]).astype(np.float64)
+    total = float(k[mesh.vertex_ids][~mesh.boundary_vertices].sum())
+    assert abs(total + gb["boundary_turning"] - gb["two_pi_chi"]) < 1e-4
+    assert "defect" in s.reports
+    return "integrated angle defects with projected angles: Gauss-Bonnet holds exactly (to float32)"
+
+
+def c_no_color(env, s):
+    assert "dec_curvature_color" not in s.ob.data.attributes
+    return "Color Map None: no colour attribute, the active colour attribute unchanged"
+
+
+def c_washed_out(env, s):
+    rgba = env.bm._attribute_array(s.ob.data.attributes["dec_curvature_color"]).reshape(-1, 4)
+    white = rgba[0, :3]
+    assert np.abs(rgba[:, :3] - white).max() < 1e-6
+    return "Color Range 1e30: every vertex is the map's white (|value| << range), finite"
+
+
+def c_user_attributes_replaced(env, s):
+    attribute = s.ob.data.attributes["dec_mean"]
+    assert (attribute.domain, attribute.data_type) == ('POINT', 'FLOAT')
+    return ("an INT face attribute 'dec_mean' is replaced by the FLOAT point attribute (the name is the "
+            "operator's output)")
+
+
+_C_INVALID = r".*The mesh data is invalid; C\.object\.data\.validate\(\)"
+CURVATURE_CASES = [
+    reuse("empty mesh", CURVATURE, NOTHING, r"Empty mesh: the mesh has no faces, skipped"),
+    reuse("vertices only", CURVATURE, NOTHING, r"Point cloud: the mesh has no faces, skipped"),
+    reuse("single face", CURVATURE, WORKED),
+    reuse("isolated vertices", CURVATURE, WORKED, check=c_curvature_loose,
+          note="repair: unused vertices are left out (value 0)"),
+    reuse("loose edges", CURVATURE, WORKED, check=c_curvature_loose, note="repair: loose edges are ignored (value 0)"),
+    reuse("face with a repeated vertex", CURVATURE, ERROR, r"face 5 repeats vertex \d+" + _C_INVALID, fix=fix_validate),
+    reuse("face with 2 vertices", CURVATURE, ERROR, r"face 16 has 2 vertices" + _C_INVALID, fix=fix_validate),
+    reuse("corner index out of range", CURVATURE, ERROR, r"face 5 uses vertex index 999" + _C_INVALID,
+          fix=fix_validate),
+    reuse("duplicate faces", CURVATURE, ERROR, r"faces 6 and 16 use the same vertices .*Interior Faces",
+          fix=fix_interior_faces),
+    reuse("one flipped face", CURVATURE, ERROR, r"face 27 is wound opposite .*Recalculate Outside",
+          fix=fix_recalculate_outside),
+    reuse("zero-area sliver", CURVATURE, ERROR, r"face 16 has zero area .*Degenerate Dissolve",
+          fix=fix_degenerate_dissolve),
+    reuse("collinear face", CURVATURE, ERROR, r"face 16 has zero area \(degenerate or collinear vertices "
+                                              r"\[25, 26, 27, 28\]\)", fix=fix_degenerate_dissolve),
+    reuse("collinear vertices in a face", CURVATURE, WORKED, check=c_flat_curvature),
+    reuse("coincident vertices (unmerged seam)", CURVATURE, WORKED),
+    reuse("coincident vertices (zero-length edge)", CURVATURE, ERROR,
+          r"edge 30-31 has zero length \(vertices 30 and 31 coincide; 1 such edge\), so the corner angles "
+          r"there are undefined. Mesh > Clean Up > Merge by Distance", fix=fix_merge_by_distance,
+          note="the corner angles at coincident vertices are 0/0 (the angle defect came out as pi there)"),
+    reuse("NaN coordinate", CURVATURE, ERROR, r"vertex 7 has a non-finite coordinate \(.*nan.*Spreadsheet"),
+    reuse("inf coordinate", CURVATURE, ERROR, r"vertex 7 has a non-finite coordinate \(.*inf"),
+    reuse("NaN on a loose vertex", CURVATURE, ERROR, r"vertex 25 has a non-finite coordinate",
+          note="refused, not repaired: NaN anywhere is reported"),
+    reuse("1e-8 scale", CURVATURE, WORKED, check=c_curvature_scaled),
+    reuse("1e8 scale", CURVATURE, WORKED, check=c_curvature_scaled),
+    reuse("1-face-wide strip", CURVATURE, WORKED),
+    reuse("every vertex on the boundary", CURVATURE, WORKED),
+    reuse("non-mesh objects", CURVATURE, POLL, "Select a mesh object"),
+    reuse("nothing selected", CURVATURE, POLL, "Select a mesh object"),
+    reuse("mesh and curve selected", CURVATURE, WORKED, note="the selected mesh is measured; the curve is not"),
+    reuse("Edit Mode, nothing selected", CURVATURE, WORKED,
+          note="curvature is measured on the whole mesh (the selection does not matter); Edit Mode restored"),
+    reuse("Edit Mode, half selected", CURVATURE, WORKED, note="the whole mesh is measured; Edit Mode restored"),
+    reuse("two objects, one mesh", CURVATURE, WORKED, note="measured once per mesh data-block"),
+    reuse("modifiers", CURVATURE, WORKED, note="measures the mesh's own data, below the modifiers"),
+    reuse("shape keys", CURVATURE, WORKED, check=c_curvature_active_key),
+    reuse("one bad object among good ones", CURVATURE, ERROR,
+          r"Fin: cannot measure this mesh: edge 0-1 is shared by 3 faces .*DEC Curvature needs a manifold surface",
+          note="all objects are computed before any is written: the good grid gets no attributes either"),
+    reuse("catmark_fan.obj", CURVATURE, ERROR, r"edge (\d+)-(\d+) is shared by 3 faces .*DEC Curvature needs a "
+                                               r"manifold surface", fix=check_non_manifold_shown),
+    reuse("moebius.obj", CURVATURE, ERROR, r"not orientable .*DEC Curvature needs a two-sided surface"),
+    reuse("catmark_nonquads.obj", CURVATURE, WORKED),
+    reuse("suzanne.obj", CURVATURE, WORKED),
+    reuse("bilinear_nonplanar.obj", CURVATURE, WORKED),
+    reuse("stanford-bunny.obj", CURVATURE, WORKED, check=c_gauss_bonnet),
+    # -- its own settings and failure modes
+    Case("Color Map None", "noisy grid, color=NONE", b_plain_grid, WORKED, props=dict(color='NONE'),
+         check=c_no_color, operator=CURVATURE),
+    Case("Color Range 1e30", "noisy grid, color=GAUSSIAN, color_range=1e30", b_plain_grid, WORKED,
+         props=dict(color='GAUSSIAN', color_range=1e30), check=c_washed_out, operator=CURVATURE),
+    Case("Integrated + Projected angles", "suzanne.obj, integrated, angles=PROJECTED",
+         b_file("suzanne.obj"), WORKED, props=dict(integrated=True, angles='PROJECTED'),
+         check=c_projected_exact, operator=CURVATURE),
+    Case("attribute name taken", "noisy grid with an INT face attribute 'dec_mean'",
+         b_grid_with_attribute("dec_mean", 'FACE', 'INT', 5), WORKED, check=c_user_attributes_replaced,
+         operator=CURVATURE),
+    Case("non-finite mean curvature (forced)", "noisy grid; dec.curvature.mean returns NaN at an interior "
+         "vertex (patched)", b_forced_core("curvature.mean", "nan"), ERROR,
+         r"Grid: cannot measure this mesh: the mean curvature is not finite at vertex \d+ \(1 such vertices\)",
+         operator=CURVATURE, note="the operator's own guard: no NaN is ever written"),
+    Case("solver failure (forced)", "noisy grid; dec.curvature.mean raises SolverError (patched)",
+         b_forced_core("curvature.mean", "raise"), ERROR,
+         r"Grid: cannot measure this mesh: forced in the test", operator=CURVATURE),
+] + [
+    Case(f"Laplacian {name}", f"catmark_nonquads.obj (tri/quad/5-/6-gons, 4 open patches), laplacian={name}",
+         b_file("catmark_nonquads.obj"), WORKED, props=dict(laplacian=name), operator=CURVATURE)
+    for name in laplacian_names() if name != "pv"
+]
+
+
+
+# ======================================================================= curve.dec_smooth
+#
+# Bad curves: splines too short to have a curvature, coincident or non-finite points, objects that
+# are not curves, Edit Mode, shared data, scale, and the extremes of Steps and Time Step. The
+# snapshot covers every spline (type, cyclic, order, resolution, ...) and every control point (co
+# with the NURBS weight, handles and handle types, radius, tilt, selection, hide) of every curve.
+
+def noisy_circle(n=40, seed=0, noise=0.05, radius=1.0):
+    t = 2 * np.pi * np.arange(n) / n
+    r = radius * (1 + noise * np.random.default_rng(seed).standard_normal(n))
+    return np.stack([r * np.cos(t), r * np.sin(t), 0.1 * noise * np.sin(3 * t)], axis=1)
+
+
+def curve_object(env, name, splines, decorate=True):
+    """A new curve object, selected and active; ``splines``: dicts with ``points`` (n, 3), ``kind``
+    ('POLY', 'NURBS' or 'BEZIER'), ``cyclic`` (default True), ``handles`` (Bézier handle type,
+    default 'AUTO'; 'FREE' handles get random offsets) and ``weights`` (POLY / NURBS)."""
+    bpy = env.bpy
+    cu = bpy.data.curves.new(name, 'CURVE')
+    cu.dimensions = '3D'
+    rng = np.random.default_rng(len(name))
+    for spec in splines:
+        kind, points = spec.get("kind", 'POLY'), np.asarray(spec["points"], dtype=np.float64)
+        n = len(points)
+        spline = cu.splines.new(kind)
+        if kind == 'BEZIER':
+            bezier = spline.bezier_points
+            bezier.add(n - 1)
+            bezier.foreach_set("co", np.ascontiguousarray(points, dtype=np.float32).ravel())
+            handle_type = spec.get("handles", 'AUTO')
+            for p in bezier:
+                p.handle_left_type = p.handle_right_type = handle_type
+            if handle_type == 'FREE':
+                offset = 0.1 * rng.standard_normal((n, 3))
+                bezier.foreach_set("handle_left", np.ascontiguousarray(points - offset, dtype=np.float32).ravel())
+                bezier.foreach_set("handle_right", np.ascontiguousarray(points + offset, dtype=np.float32).ravel())
+        else:
+            spline.points.add(n - 1)
+            w = spec.get("weights", np.ones(n))
+            spline.points.foreach_set("co", np.ascontiguousarray(np.c_[points, w], dtype=np.float32).ravel())
+            if kind == 'NURBS':
+                spline.order_u = 4
+                spline.use_endpoint_u = True
+        spline.use_cyclic_u = spec.get("cyclic", True)
+        if decorate:
+            elements = spline.bezier_points if kind == 'BEZIER' else spline.points
+            elements.foreach_set("radius", rng.uniform(0.5, 1.5, n).astype(np.float32))
+            elements.foreach_set("tilt", rng.uniform(-1, 1, n).astype(np.float32))
+    ob = bpy.data.objects.new(name, cu)
+    bpy.context.scene.collection.objects.link(ob)
+    if decorate:
+        cu.materials.append(bpy.data.materials.new(f"{name} material"))
+    select_only(env, ob)
+    return ob
+
+
+def read_curve(env, ob):
+    return [env.bm.read_spline(spline) for spline in ob.data.splines]
+
+
+def b_curve(splines, name="Curve", **kwargs):
+    def build(env):
+        ob = curve_object(env, name, splines)
+        return setup([ob], ob=ob, before=read_curve(env, ob), **kwargs)
+    return build
+
+
+def b_default_bezier(env):
+    env.bpy.ops.curve.primitive_bezier_curve_add()
+    ob = env.bpy.context.active_object
+    assert len(ob.data.splines[0].bezier_points) == 2
+    return setup(ob=ob)
+
+
+def b_good_and_short(env):
+    ob = curve_object(env, "Two splines", [dict(points=noisy_circle(12))])
+    ob.data.splines.new('POLY')                        # a second spline: Blender gives it one point
+    return setup(ob=ob)
+
+
+def b_non_curve(env):
+    bpy = env.bpy
+    me = bpy.data.meshes.new("Mesh")
+    me.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])
+    mesh = bpy.data.objects.new("Mesh", me)
+    empty = bpy.data.objects.new("Empty", None)
+    for ob in (mesh, empty):
+        bpy.context.scene.collection.objects.link(ob)
+    select_only(env, mesh, empty)
+    return setup()
+
+
+def b_text_and_surface(env):
+    bpy = env.bpy
+    bpy.ops.object.text_add()
+    text = bpy.context.active_object
+    bpy.ops.surface.primitive_nurbs_surface_circle_add(location=(3, 0, 0))
+    surface = bpy.context.active_object
+    assert (text.type, surface.type) == ('FONT', 'SURFACE')
+    select_only(env, text, surface)
+    return setup()
+
+
+def b_curve_unselected(env):
+    curve_object(env, "Unselected curve", [dict(points=noisy_circle())])
+    select_only(env)
+    return setup()
+
+
+def b_curve_and_mesh(env):
+    s = b_curve([dict(points=noisy_circle())])(env)
+    grid(env, "Grid")                                  # selected and active after link()
+    select_only(env, env.bpy.data.objects["Grid"], s.ob)
+    return s
+
+
+def b_empty_curve(env):
+    bpy = env.bpy
+    ob = bpy.data.objects.new("No splines", bpy.data.curves.new("No splines", 'CURVE'))
+    bpy.context.scene.collection.objects.link(ob)
+    select_only(env, ob)
+    return setup()
+
+
+def b_curve_edit(selected_range):
+    """A noisy closed spline in Edit Mode with the points in ``selected_range`` selected."""
+    def build(env):
+        ob = curve_object(env, "Edit curve", [dict(points=noisy_circle())])
+        selected = np.zeros(40, dtype=bool)
+        selected[selected_range] = True
+        ob.data.splines[0].points.foreach_set("select", selected)
+        return setup([ob], ob=ob, before=read_curve(env, ob), edit_mode=[ob],
+                     curve_fixed={(ob.name, 0): ~selected})
+    return build
+
+
+def b_shared_curve(env):
+    s = b_curve([dict(points=noisy_circle())], name="Original")(env)
+    twin = s.ob.copy()
+    twin.name = "Linked duplicate"
+    env.bpy.context.scene.collection.objects.link(twin)
+    select_only(env, s.ob, twin)
+    s.smoothed = [s.ob, twin]
+    return s
+
+
+def b_scaled_curves(scale):
+    def build(env):
+        p = noisy_circle(24, seed=3)
+        unit = curve_object(env, "Unit curve", [dict(points=p)])
+        scaled = curve_object(env, "Scaled curve", [dict(points=p * scale)])
+        bezier = curve_object(env, "Unit Bezier", [dict(points=p[::2], kind='BEZIER', handles='FREE')])
+        bezier_scaled = curve_object(env, "Scaled Bezier", [dict(points=p[::2] * scale, kind='BEZIER')])
+        select_only(env, unit, scaled, bezier, bezier_scaled)
+        return setup([unit, scaled, bezier, bezier_scaled], pairs=[(unit, scaled), (bezier, bezier_scaled)],
+                     scale=scale)
+    return build
+
+
+def c_curve_scaled(env, s):
+    worst = 0.0
+    for unit, scaled in s.pairs:
+        u, v = read_curve(env, unit)[0]["co"], read_curve(env, scaled)[0]["co"] / s.scale
+        worst = max(worst, np.abs(u - v).max() / spread(u))
+    assert worst < 1e-5, worst
+    return (f"scale-invariant: result / {s.scale:g} = unit-scale result (poly and Bézier), max difference "
+            f"{worst:.1e} of the size")
+
+
+def c_curve_identical(env, s):
+    for a, b in zip(s.before, read_curve(env, s.ob)):
+        assert np.array_equal(a["co"], b["co"])
+    return "control points bit-identical"
+
+
+def c_straight_line(env, s):
+    after = read_curve(env, s.ob)[0]["co"]
+    h = float(np.linalg.norm(np.diff(s.before[0]["co"], axis=0), axis=1).mean())
+    assert np.abs(after - s.before[0]["co"]).max() < 1e-6 * h
+    return "a straight line has no curvature: a fixed point (no point moves by 1e-6 segment lengths)"
+
+
+def c_weights_kept(env, s):
+    assert np.array_equal(read_curve(env, s.ob)[0]["w"], s.before[0]["w"])
+    return "NURBS weights (1 to 2) kept exactly; the points follow the flow"
+
+
+def c_free_handles_follow(env, s):
+    before, after = s.before[0], read_curve(env, s.ob)[0]
+    for side in ("handle_left", "handle_right"):
+        np.testing.assert_allclose(np.linalg.norm(after[side] - after["co"], axis=1),
+                                   np.linalg.norm(before[side] - before["co"], axis=1), rtol=1e-4)
+    assert after["handle_left_type"] == before["handle_left_type"]
+    return "FREE handles move and turn with their point, keeping their lengths and types"
+
+
+def c_auto_handles(env, s):
+    after = read_curve(env, s.ob)[0]
+    assert set(after["handle_left_type"]) == set(after["handle_right_type"]) == {'AUTO'}
+    return "Handles 'Set to Auto': every handle type is AUTO, the handles Blender's"
+
+
+def c_curve_smoothed_once(env, s):
+    return "smoothed once (= one run of the core flow), not once per object"
+
+
+def c_clamped_time_step(env, s):
+    after = read_curve(env, s.ob)[0]["co"]
+    ratio = spread(after) / spread(s.before[0]["co"])
+    assert 0.9 < ratio < 1.1, ratio
+    return f"Blender clamps Time Step to its hard maximum, 100 (stable sub-steps); the size changes by x {ratio:.3f}"
+
+
+def c_lengths_kept(env, s):
+    before, after = s.before[0]["co"], read_curve(env, s.ob)[0]["co"]
+    lengths = [np.linalg.norm(np.roll(x, -1, axis=0) - x, axis=1) for x in (before, after)]
+    np.testing.assert_allclose(lengths[1], lengths[0], rtol=1e-5)
+    return "Blender clamps Time Step to 100; every segment length kept (to 1e-5)"
+
+
+def c_edit_curve(env, s):
+    return "only the selected points move; Edit Mode restored"
+
+
+_CURVE_STEP = dict(points=noisy_circle(12, seed=1, noise=0.08))
+_C = dict(operator=CURVE_SMOOTH)
+CURVE_CASES = [
+    # -- too few points, coincident and non-finite points
+    Case("spline with 2 points", "open poly spline with 2 points",
+         b_curve([dict(points=[(0, 0, 0), (1, 0, 0)], cyclic=False)], "Short"), ERROR,
+         r"Short: spline 0 has 2 points; DEC Smooth Curve needs at least 3 per spline", **_C),
+    Case("Bézier spline with 2 points", "Blender's default Bézier curve (Add > Curve > Bezier)", b_default_bezier,
+         ERROR, r"BézierCurve: spline 0 has 2 points; DEC Smooth Curve needs at least 3", **_C),
+    Case("spline with 1 point beside a good one", "closed 12-point spline + a second spline of 1 point",
+         b_good_and_short, ERROR, r"Two splines: spline 1 has 1 point; DEC Smooth Curve needs at least 3", **_C,
+         note="refused as a whole: the good spline does not move either"),
+    Case("coincident points", "closed 12-point spline, point 4 on point 3",
+         b_curve([dict(points=np.insert(noisy_circle(11), 4, noisy_circle(11)[3], axis=0))], "Doubled"), ERROR,
+         r"Doubled: spline 0: cannot smooth it: points 3 and 4 coincide \(a zero-length edge; 1 such edge\)",
+         **_C),
+    Case("zero-length spline", "closed 10-point spline, every point at (1, 2, 3)",
+         b_curve([dict(points=np.tile([1.0, 2, 3], (10, 1)))], "Point"), ERROR,
+         r"Point: spline 0: cannot smooth it: points 0 and 1 coincide \(a zero-length edge; 10 such edges\)", **_C),
+    Case("NaN coordinate", "closed poly spline, point 3 at y = NaN",
+         b_curve([dict(points=np.where(np.arange(40)[:, None] == 3, [[0, np.nan, 0]], noisy_circle()))], "NaN"),
+         ERROR, r"NaN: spline 0: cannot smooth it: point 3 has a non-finite coordinate", **_C),
+    Case("inf coordinate", "open NURBS spline, point 5 at x = inf",
+         b_curve([dict(points=np.where(np.arange(40)[:, None] == 5, [[np.inf, 0, 0]], noisy_circle()),
+                       kind='NURBS', cyclic=False)], "Inf"),
+         ERROR, r"Inf: spline 0: cannot smooth it: point 5 has a non-finite coordinate", **_C),
+    Case("NaN on a Bézier point", "closed Bézier spline, control point 2 at z = NaN",
+         b_curve([dict(points=np.where(np.arange(12)[:, None] == 2, [[0, 0, np.nan]], noisy_circle(12)),
+                       kind='BEZIER')], "NaN Bezier"),
+         ERROR, r"NaN Bezier: spline 0: cannot smooth it: point 2 has a non-finite coordinate", **_C),
+    # -- context
+    Case("curve without splines", "a curve data-block with no splines", b_empty_curve, NOTHING,
+         r"No splines: the curve has no splines, skipped", **_C),
+    Case("non-curve objects", "a mesh (active) and an empty selected", b_non_curve, POLL, "Select a curve object",
+         **_C),
+    Case("text and surface objects", "a text object and a NURBS surface (active) selected", b_text_and_surface,
+         POLL, "Select a curve object", **_C, note="text and surface objects are not curves to this operator"),
+    Case("nothing selected", "a curve in the scene, nothing selected or active", b_curve_unselected, POLL,
+         "Select a curve object", **_C),
+    Case("curve and mesh selected", "noisy closed spline selected, a mesh active", b_curve_and_mesh, WORKED,
+         note="the selected curve is smoothed; the mesh is not touched", **_C),
+    Case("Edit Mode, nothing selected", "noisy closed spline in Edit Mode, no point selected",
+         b_curve_edit(slice(0, 0)), NOTHING, r"no control points selected, nothing to smooth", **_C),
+    Case("Edit Mode, some points selected", "noisy closed spline in Edit Mode, points 5-14 selected",
+         b_curve_edit(slice(5, 15)), WORKED, check=c_edit_curve, **_C),
+    Case("two objects, one curve", "noisy closed spline and its linked duplicate, both selected", b_shared_curve,
+         WORKED, check=c_curve_smoothed_once, **_C),
+    # -- kinds of splines
+    Case("straight line", "open 10-point straight poly spline",
+         b_curve([dict(points=np.c_[np.linspace(0, 1, 10), np.zeros(10), np.zeros(10)], cyclic=False)], "Line"),
+         WORKED, check=c_straight_line, **_C),
+    Case("straight line, free ends", "same, fix_endpoints=False",
+         b_curve([dict(points=np.c_[np.linspace(0, 1, 10), np.zeros(10), np.zeros(10)], cyclic=False)], "Line"),
+         WORKED, props=dict(fix_endpoints=False), check=c_straight_line, **_C),
+    Case("NURBS with weights", "open noisy NURBS spline (order 4), weights 1 to 2",
+         b_curve([dict(points=noisy_circle(30, seed=2)[:20], kind='NURBS', cyclic=False,
+                       weights=np.linspace(1, 2, 20))], "NURBS"), WORKED, check=c_weights_kept, **_C),
+    Case("Bézier, free handles", "closed noisy Bézier spline, FREE handles, handles=KEEP",
+         b_curve([dict(points=noisy_circle(16, seed=4, noise=0.08), kind='BEZIER', handles='FREE')], "Bezier"),
+         WORKED, check=c_free_handles_follow, **_C),
+    Case("Bézier, Handles Set to Auto", "same, handles=AUTO",
+         b_curve([dict(points=noisy_circle(16, seed=4, noise=0.08), kind='BEZIER', handles='FREE')], "Bezier"),
+         WORKED, props=dict(handles='AUTO'), check=c_auto_handles, **_C),
+    # -- scale
+    Case("1e-8 scale", "noisy closed poly and Bézier splines at unit size and x 1e-8, all selected",
+         b_scaled_curves(1e-8), WORKED, check=c_curve_scaled, **_C),
+    Case("1e8 scale", "noisy closed poly and Bézier splines at unit size and x 1e8, all selected",
+         b_scaled_curves(1e8), WORKED, check=c_curve_scaled, **_C),
+    # -- extreme settings
+    Case("Steps 0", "noisy closed spline, steps=0", b_curve([dict(points=noisy_circle())]), WORKED,
+         props=dict(steps=0), check=c_curve_identical, **_C),
+    Case("Time Step 0", "noisy closed spline, time_step=0", b_curve([dict(points=noisy_circle())]), WORKED,
+         props=dict(time_step=0.0), check=c_curve_identical, **_C),
+    Case("Time Step 1e9", "noisy closed 40-point spline, time_step=1e9", b_curve([dict(points=noisy_circle())]),
+         WORKED, props=dict(time_step=1e9), check=c_clamped_time_step, **_C),
+    Case("Time Step 1e9, Curve Shortening", "noisy closed spline, method=SHORTENING, time_step=1e9",
+         b_curve([dict(points=noisy_circle())]), ERROR,
+         r"spline 0: cannot smooth it: the curve shrinks to a point within this step", 
+         props=dict(method='SHORTENING', time_step=1e9), **_C),
+    Case("Steps 10^4, Curvature Flow", "noisy closed 12-point spline, steps=10000 (the bending flow expands "
+         "closed curves)", b_curve([_CURVE_STEP]), ERROR,
+         r"spline 0: cannot smooth it: after \d+ steps the curve is [\d.]+ times as large as it was", 
+         props=dict(steps=10_000), **_C,
+         note="the operator's guard (10 x the size): without it the circle grew 6e9 x, and with time_step=100 "
+              "overflowed into a traceback"),
+    Case("Steps 10^4 + Time Step 1e9", "noisy closed 12-point spline, steps=10000, time_step=1e9",
+         b_curve([_CURVE_STEP]), ERROR,
+         r"spline 0: cannot smooth it: after \d+ steps? the curve is [\d.]+ times as large as it was",
+         props=dict(steps=10_000, time_step=1e9), **_C),
+    Case("Steps 10^4, Curve Shortening", "noisy closed 12-point spline, method=SHORTENING, steps=10000",
+         b_curve([_CURVE_STEP]), ERROR,
+         r"spline 0: cannot smooth it: after \d+ steps points \d+ and \d+ coincide: the flow is collapsing the curve",
+         props=dict(method='SHORTENING', steps=10_000), **_C,
+         note="the operator's guard (an edge below 1e-6 mean edge lengths): without it two points merged and "
+              "the flow stalled (about 0.4 s per step, over an hour in all)"),
+    Case("Isometric, Time Step 1e9", "noisy closed plane 12-point spline, method=ISOMETRIC, time_step=1e9",
+         b_curve([dict(points=noisy_circle(12, seed=5) * [1, 1, 0])]), WORKED,
+         props=dict(method='ISOMETRIC', time_step=1e9), check=c_lengths_kept, **_C,
+         note="Isometric at Steps 10^4 works too, at about 0.5-1 ms per step (5-10 s): left out for time"),
+]
+
+
+# ======================================================================= mesh.dec_hodge_decompose, mesh.dec_advect
+#
+# Both work on the active mesh in Object Mode and refuse the same invalid meshes as the report;
+# their shared cases run with the defaults (Hodge: the sum of the built-in fields, arrows on; Lie
+# advection: the point colours 'tint' of decorate_mesh along the rotation about Z, frames 1-5).
+
+HODGE, ADVECT = "mesh.dec_hodge_decompose", "mesh.dec_advect"
+
+
+def _shared_mesh_cases(operator, verb, props, worked_note=""):
+    """The shared mesh inputs for an operator on the active mesh that refuses invalid meshes with
+    "cannot <verb> on this mesh: ..." and MESH_ERROR_HINTS."""
+    hint_owner = {HODGE: "The Hodge decomposition", ADVECT: "Lie advection"}[operator]
+    invalid = r".*The mesh data is invalid; C\.object\.data\.validate\(\)"
+    fails = rf"cannot {verb} on this mesh: .*?"
+    p = dict(props=props)
+    return [
+        reuse("empty mesh", operator, ERROR, r"Empty mesh: the mesh has no faces, nothing to "
+                                             + {HODGE: "decompose", ADVECT: "advect on"}[operator], **p),
+        reuse("vertices only", operator, ERROR, r"Point cloud: the mesh has no faces", **p),
+        reuse("single face", operator, WORKED, **p),
+        reuse("isolated vertices", operator, WORKED, note="repair: unused vertices are left out (value 0)", **p),
+        reuse("loose edges", operator, WORKED, note="repair: loose edges are ignored", **p),
+        reuse("face with a repeated vertex", operator, ERROR, fails + r"face 5 repeats vertex \d+" + invalid,
+              fix=fix_validate, **p),
+        reuse("face with 2 vertices", operator, ERROR, fails + r"face 16 has 2 vertices" + invalid,
+              fix=fix_validate, **p),
+        reuse("corner index out of range", operator, ERROR, fails + r"face 5 uses vertex index 999" + invalid,
+              fix=fix_validate, **p),
+        reuse("duplicate faces", operator, ERROR, fails + r"faces 6 and 16 use the same vertices .*Interior Faces",
+              fix=fix_interior_faces, **p),
+        reuse("one flipped face", operator, ERROR, fails + r"face 27 is wound opposite .*Recalculate Outside",
+              fix=fix_recalculate_outside, **p),
+        reuse("zero-area sliver", operator, ERROR, fails + r"face 16 has zero area .*Degenerate Dissolve",
+              fix=fix_degenerate_dissolve, **p),
+        reuse("collinear face", operator, ERROR, fails + r"face 16 has zero area \(degenerate or collinear "
+                                                          r"vertices \[25, 26, 27, 28\]\)",
+              fix=fix_degenerate_dissolve, **p),
+        reuse("collinear vertices in a face", operator, WORKED, **p),
+        reuse("coincident vertices (unmerged seam)", operator, WORKED, **p),
+        reuse("coincident vertices (zero-length edge)", operator, ERROR,
+              r"edge 30-31 has zero length \(vertices 30 and 31 coincide; 1 such edge\).*Merge by Distance",
+              fix=fix_merge_by_distance, **p),
+        reuse("NaN coordinate", operator, ERROR, fails + r"vertex 7 has a non-finite coordinate \(.*nan.*Spreadsheet",
+              **p),
+        reuse("inf coordinate", operator, ERROR, fails + r"vertex 7 has a non-finite coordinate \(.*inf", **p),
+        reuse("NaN on a loose vertex", operator, ERROR, fails + r"vertex 25 has a non-finite coordinate", **p),
+        reuse("1e-8 scale", operator, WORKED, input="noisy grid at x 1e-8 (active) and at unit size",
+              build=b_scaled_report(1e-8), **p),
+        reuse("1e8 scale", operator, WORKED, input="noisy grid at x 1e8 (active) and at unit size",
+              build=b_scaled_report(1e8), **p),
+        reuse("1-face-wide strip", operator, WORKED, **p),
+        reuse("every vertex on the boundary", operator, WORKED, **p),
+        reuse("non-mesh objects", operator, POLL, "Needs an active mesh object", **p),
+        reuse("nothing selected", operator, POLL, "Needs an active mesh object", **p),
+        reuse("mesh and curve selected", operator, POLL, "Needs an active mesh object",
+              note="it works on the active object, here the curve", **p),
+        reuse("Edit Mode, nothing selected", operator, POLL, "Works in Object Mode", **p),
+        reuse("Edit Mode, half selected", operator, POLL, "Works in Object Mode", **p),
+        reuse("two objects, one mesh", operator, WORKED, **p),
+        reuse("modifiers", operator, WORKED, note="works on the mesh's own data; the user's modifiers stay", **p),
+        reuse("shape keys", operator, WORKED, note="works on the mesh's own positions (the Basis key)", **p),
+        reuse("one bad object among good ones", operator, WORKED,
+              input="noisy grid (active) + a non-manifold fin, both selected",
+              note="only the active object is used; the fin is not touched", **p),
+        reuse("catmark_fan.obj", operator, ERROR, fails + r"edge (\d+)-(\d+) is shared by 3 faces .*"
+                                                          + hint_owner + " needs a manifold surface",
+              fix=check_non_manifold_shown, **p),
+        reuse("moebius.obj", operator, ERROR, fails + r".*not orientable .*" + hint_owner
+                                                      + " needs a two-sided surface", **p),
+        reuse("catmark_nonquads.obj", operator, WORKED, **p),
+        reuse("suzanne.obj", operator, WORKED, **p),
+        reuse("bilinear_nonplanar.obj", operator, WORKED, **p),
+        reuse("stanford-bunny.obj", operator, WORKED, note=worked_note, **p),
+    ]
+
+
+def b_grid_vectors(point=None, face=None):
+    """A noisy grid with FLOAT_VECTOR attributes: ``point`` / ``face`` = (name, values(n, 3) or a
+    function of the positions)."""
+    def build(env):
+        s = b_plain_grid(env)
+        me, p = s.ob.data, positions(env, s.ob)
+        for spec, domain in ((point, 'POINT'), (face, 'FACE')):
+            if spec is not None:
+                name, values = spec
+                n = len(me.vertices) if domain == 'POINT' else len(me.polygons)
+                values = values(p, n) if callable(values) else values
+                env.bm.write_vector_attribute(me, name, domain, values)
+        return s
+    return build
+
+
+def _swirl(p, n):
+    v = np.zeros((n, 3))
+    if n == len(p):
+        v[:, 0], v[:, 1] = -p[:, 1] + 0.3, p[:, 0]
+    else:
+        v[:, 0] = 1.0
+    return v
+
+
+def _inf_at_7(p, n):
+    v = np.ones((n, 3))
+    v[7] = np.inf
+    return v
+
+
+def b_grid_with_modifier(name, kind='SUBSURF'):
+    def build(env):
+        s = b_plain_grid(env)
+        s.ob.modifiers.new(name, kind)
+        return s
+    return build
+
+
+def b_forced_sharp_nan(env):
+    s = b_plain_grid(env)
+    real = env.core.sharp
+
+    def sharp(*args, **kwargs):
+        out = np.array(real(*args, **kwargs), dtype=np.float64)
+        out.reshape(-1)[0] = np.nan
+        return out
+    s.patches = [(env.core, "sharp", sharp)]
+    return s
+
+
+def c_face_domain(env, s):
+    assert s.ob.data.attributes["dec_exact"].domain == 'FACE'
+    return "a FACE vector attribute in, FACE vectors out (sharp per face)"
+
+
+def c_no_harmonic_no_arrows(env, s):
+    harmonic = env.bm.read_vector_attribute(s.ob.data, "dec_harmonic")[1]
+    assert np.abs(harmonic).max() == 0 and "DEC Arrows" not in s.ob.modifiers
+    return "Separate Harmonic off: dec_harmonic is zero; Arrows off: no modifier added"
+
+
+def c_hodge_names_replaced(env, s):
+    attribute = s.ob.data.attributes["dec_exact"]
+    assert (attribute.domain, attribute.data_type) == ('POINT', 'FLOAT_VECTOR')
+    return "an INT face attribute 'dec_exact' is replaced by the point vectors (the name is the operator's output)"
+
+
+HODGE_CASES = _shared_mesh_cases(HODGE, "decompose a field", {}) + [
+    Case("point vector attribute input", "noisy grid with a swirl FLOAT_VECTOR point attribute 'swirl'",
+         b_grid_vectors(point=("swirl", _swirl)), WORKED, props=dict(source="ATTR:swirl"), operator=HODGE),
+    Case("face vector attribute, Faces domain", "noisy grid with a FLOAT_VECTOR face attribute 'wind', "
+         "domain=FACE", b_grid_vectors(face=("wind", _swirl)), WORKED, props=dict(source="ATTR:wind", domain='FACE'),
+         check=c_face_domain, operator=HODGE),
+    Case("Dual, Separate Harmonic off, Arrows off", "noisy grid, inner=DUAL, separate_harmonic=False, "
+         "arrows=False", b_plain_grid, WORKED, props=dict(inner='DUAL', separate_harmonic=False, arrows=False),
+         check=c_no_harmonic_no_arrows, operator=HODGE),
+    Case("non-finite vector attribute", "noisy grid, point vector attribute 'bad' with inf at vertex 7",
+         b_grid_vectors(point=("bad", _inf_at_7)), ERROR,
+         r"Grid: the Hodge decomposition failed, nothing was changed \(attribute 'bad' has a non-finite vector "
+         r"at vertex 7 \(1 such vertex\); the Spreadsheet editor lists it\)",
+         props=dict(source="ATTR:bad"), operator=HODGE),
+    Case("'DEC Arrows' is another modifier", "noisy grid with a Subdivision modifier named 'DEC Arrows'",
+         b_grid_with_modifier("DEC Arrows"), ERROR,
+         r"Grid: the modifier 'DEC Arrows' is not a Geometry Nodes modifier; rename it", operator=HODGE),
+    Case("attribute name taken", "noisy grid with an INT face attribute 'dec_exact'",
+         b_grid_with_attribute("dec_exact", 'FACE', 'INT', 2), WORKED, check=c_hodge_names_replaced,
+         operator=HODGE),
+    Case("solver failure (forced)", "noisy grid; dec.hodge_decomposition raises SolverError (patched)",
+         b_forced_core("hodge_decomposition", "raise"), ERROR,
+         r"Grid: the Hodge decomposition failed, nothing was changed \(forced in the test\)", operator=HODGE),
+    Case("non-finite result (forced)", "noisy grid; dec.sharp returns a NaN (patched)", b_forced_sharp_nan, ERROR,
+         r"Grid: the Hodge decomposition failed, nothing was changed \(the result has non-finite values in "
+         r"dec_exact", operator=HODGE, note="the operator's own guard: no NaN is ever written"),
+]
+
+
+def b_grid_undecorated(env):
+    p, faces, _ = grid_arrays(8, noise=0.05)
+    ob = link(env, "Bare grid", p, faces, decorate=False)
+    return setup([ob], ob=ob)
+
+
+def b_nan_tint(env):
+    s = b_plain_grid(env)
+    s.ob.data.color_attributes["tint"].data[7].color = (np.nan, 0.5, 0.5, 1.0)
+    return s
+
+
+def b_baked_before(env):
+    s = b_plain_grid(env)
+    assert env.bpy.ops.mesh.dec_advect(frame_end=3) == {'FINISHED'}
+    select_only(env, s.ob)
+    return s
+
+
+def b_forced_blow_up(env):
+    s = b_plain_grid(env)
+    real = env.core.advection._stepper
+
+    def stepper(*args, **kwargs):
+        step = real(*args, **kwargs)
+        return lambda state: 1e40 * step(state)
+    s.patches = [(env.core.advection, "_stepper", stepper)]
+    return s
+
+
+def c_one_carrier(env, s):
+    carriers = [ob for ob in env.bpy.data.objects if ob.name.startswith("DEC Carrier Grid")]
+    assert len(carriers) == 1, [ob.name for ob in carriers]
+    return "the bake of the same output is replaced: one carrier, one modifier"
+
+
+def c_crank_nicolson(env, s):
+    assert "sub-steps" not in s.reports
+    return "Crank-Nicolson takes dt = 50 without sub-steps (implicit)"
+
+
+_FRAMES = dict(frame_end=5)
+ADVECT_CASES = _shared_mesh_cases(
+    ADVECT, "advect", _FRAMES,
+    worked_note="the L2 norm grows by orders of magnitude on the bunny's irregular triangles: the operator "
+                "warns (the field is finite, not faithful)") + [
+    Case("default settings", "noisy grid, point colours 'tint', frames 1-100, RK4", b_plain_grid, WORKED,
+         operator=ADVECT),
+    Case("point vector attribute", "noisy grid with a swirl FLOAT_VECTOR point attribute, target=VECTOR:swirl",
+         b_grid_vectors(point=("swirl", _swirl)), WORKED, props=dict(target="VECTOR:swirl", **_FRAMES),
+         operator=ADVECT),
+    Case("no colour or vector attribute", "noisy grid without colour or vector attributes", b_grid_undecorated,
+         ERROR, r"Bare grid: the mesh has no point colour attribute and no point/face vector attribute",
+         props=_FRAMES, operator=ADVECT),
+    Case("non-finite colour", "noisy grid, 'tint' of vertex 7 = NaN", b_nan_tint, ERROR,
+         r"Grid: attribute 'tint' has a non-finite value at vertex 7", props=_FRAMES, operator=ADVECT),
+    Case("flow 'dec_coexact' missing", "noisy grid, flow=COEXACT before DEC Hodge Decomposition ran", b_plain_grid,
+         ERROR, r"Grid: the mesh has no attribute 'dec_coexact' \(DEC Hodge Decomposition writes it\)",
+         props=dict(flow='COEXACT', **_FRAMES), operator=ADVECT),
+    Case("empty frame range", "noisy grid, frame_start=10, frame_end=10", b_plain_grid, ERROR,
+         r"Grid: the frame range 10-10 is empty", props=dict(frame_start=10, frame_end=10), operator=ADVECT),
+    Case("dt 50, Forward Euler", "noisy grid, dt=50, scheme=EULER", b_plain_grid, ERROR,
+         r"Grid: dt = 50 is \d+ CFL steps .* use Crank-Nicolson or a smaller dt",
+         props=dict(dt=50.0, scheme='EULER', **_FRAMES), operator=ADVECT),
+    Case("dt 50, Crank-Nicolson", "noisy grid, dt=50, scheme=CRANK_NICOLSON", b_plain_grid, WORKED,
+         props=dict(dt=50.0, scheme='CRANK_NICOLSON', **_FRAMES), check=c_crank_nicolson, operator=ADVECT),
+    Case("output 'position'", "noisy grid, output='position'", b_plain_grid, ERROR,
+         r"Grid: 'position' cannot be the output attribute", props=dict(output="position", **_FRAMES),
+         operator=ADVECT),
+    Case("'DEC Advect ...' is another modifier", "noisy grid with a Subdivision modifier named "
+         "'DEC Advect dec_advected'", b_grid_with_modifier("DEC Advect dec_advected"), ERROR,
+         r"Grid: the modifier 'DEC Advect dec_advected' is not a Geometry Nodes modifier", props=_FRAMES,
+         operator=ADVECT),
+    Case("baked before", "noisy grid already baked (frames 1-3), baked again", b_baked_before, WORKED,
+         props=_FRAMES, check=c_one_carrier, operator=ADVECT),
+    Case("blow-up (forced)", "noisy grid; every step multiplies the state by 1e40 (patched)", b_forced_blow_up,
+         ERROR, r"Grid: frame 2: the advected field blew up .*nothing was changed", props=_FRAMES,
+         operator=ADVECT, note="a failed bake removes the carrier it had started"),
+]
+
+
+# ======================================================================= all of them
+
+#: Where the cases of every later operator go (and their outputs in test_robustness.OUTPUTS).
+OTHER_CASES = HODGE_CASES + ADVECT_CASES
+
+CASES = SMOOTH_CASES + REPORT_CASES + CURVATURE_CASES + CURVE_CASES + OTHER_CASES
+
+#: The operators' names in the UI (for the report), in corpus order.
+LABELS = {SMOOTH: "DEC Smooth", REPORT: "DEC Laplacian Report", CURVATURE: "DEC Curvature",
+          CURVE_SMOOTH: "DEC Smooth Curve", HODGE: "DEC Hodge Decomposition", ADVECT: "DEC Lie Advection"}
+
+#: The operators that get the shared mesh inputs (all but those in SMOOTH_ONLY).
+SHARED_MESH_INPUTS = (REPORT, CURVATURE, HODGE, ADVECT)
