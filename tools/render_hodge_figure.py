@@ -9,7 +9,7 @@ vertex, arrows on). Three linked duplicates (same mesh data, so the same attribu
 "DEC Arrows" modifier, and the modifier's one "Attribute" field picks what each draws: the input
 field (dec_field), dec_exact, dec_coexact and dec_harmonic, all at the input's scale (the
 operator's Reference Magnitude), coloured by magnitude. Labels are added with matplotlib.
-About 30 s on 2 cores.
+About 10-25 s on 2 cores.
 """
 
 import atexit

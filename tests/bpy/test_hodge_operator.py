@@ -292,7 +292,7 @@ def test_bad_input_is_a_clean_error_and_changes_nothing(bpy, mods, case):
 
 def test_panel_draws_the_button_and_the_arrows_field(bpy, mods, addon):
     panels = importlib.import_module(addon.__name__ + ".ui.panels")
-    ob = torus(bpy, major_segments=12, minor_segments=6)
+    torus(bpy, major_segments=12, minor_segments=6)
     assert bpy.ops.mesh.dec_hodge_decompose() == {'FINISHED'}
     calls = []
 
