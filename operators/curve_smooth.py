@@ -34,7 +34,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
 from .. import dec
 from . import blender_mesh
-from .smooth import _enter_edit_mode
+from .smooth import _enter_edit_mode, target_objects
 
 METHODS = [
     ('POSITIONS', "Curvature Flow",
@@ -65,22 +65,7 @@ MIN_EDGE = 1e-6
 
 def target_curves(context):
     """The curve objects to smooth, one per curve data-block, the active object first."""
-    if context.mode == 'EDIT_CURVE':
-        candidates = list(getattr(context, "objects_in_mode_unique_data", None) or [])
-    else:
-        candidates = list(getattr(context, "selected_editable_objects", None) or [])
-        active = context.active_object
-        if active is not None and active not in candidates and active.data is not None \
-                and getattr(active.data, "is_editable", active.data.library is None):
-            candidates.insert(0, active)
-    active = context.active_object
-    candidates.sort(key=lambda ob: ob != active)
-    seen, objects = set(), []
-    for ob in candidates:
-        if ob.type == 'CURVE' and ob.data.as_pointer() not in seen:
-            seen.add(ob.data.as_pointer())
-            objects.append(ob)
-    return objects
+    return target_objects(context, 'CURVE', 'EDIT_CURVE')
 
 
 def _unit(v):

@@ -175,9 +175,10 @@ def draw_smoothing_properties(layout, props, ob):
     col.prop(props, "output")
 
 
-def target_objects(context):
-    """The mesh objects to smooth, one per mesh data-block, the active object first."""
-    if context.mode == 'EDIT_MESH':
+def target_objects(context, object_type='MESH', edit_mode='EDIT_MESH'):
+    """The objects of ``object_type`` to work on, one per data-block, the active object first
+    (in ``edit_mode``: the objects in Edit Mode; otherwise the selected editable ones)."""
+    if context.mode == edit_mode:
         candidates = list(getattr(context, "objects_in_mode_unique_data", None) or [])
     else:
         candidates = list(getattr(context, "selected_editable_objects", None) or [])
@@ -189,7 +190,7 @@ def target_objects(context):
     candidates.sort(key=lambda ob: ob != active)   # stable: active first, the rest in order
     seen, objects = set(), []
     for ob in candidates:
-        if ob.type == 'MESH' and ob.data.as_pointer() not in seen:
+        if ob.type == object_type and ob.data.as_pointer() not in seen:
             seen.add(ob.data.as_pointer())
             objects.append(ob)
     return objects
