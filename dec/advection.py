@@ -15,6 +15,22 @@ sparse solve with a factorisation reused for every step (Crank–Nicolson). Sche
 The CFL step h_f / |u_f| (u_f = X^sharp per face, h_f the face's shortest side) bounds how far the
 flow carries a value per step; explicit schemes whose dt exceeds ``CFL_FACTOR[scheme]`` CFL steps are
 split into equal sub-steps, with a warning.
+
+Forms of the spatial operator (``form=``; measurements in docs/advection.md, benchmarks/advect_forms.py):
+
+* "advective" (default, 0- and 1-forms): L_X as above. Consistent under refinement on every mesh
+  family measured (L2 slope 2.0 regular quad torus, 1.2-1.6 jittered / polygon tori), but not skew in
+  the vertex-area inner product on irregular meshes: growing modes (max Re lambda(-L) 0.03-1 on
+  jittered / polygon tori, 9.3 for a rotation across a UV sphere's pole fans, where it blows up).
+* "split" (0-forms only): :func:`skew_lie_matrix`, M^-1 (K + D), the skew-symmetric split of
+  X.grad u = 1/2 [X.grad u + div(X u) - u div X]; constants exact, same mass balance as L_X, energy
+  changes only through the discrete divergence D. Where D vanishes (meshes symmetric under the flow,
+  the UV sphere's poles) it is exactly energy-conserving and tames the pole-fan blow-up (a full turn
+  about x on a 32 x 16 UV sphere: error 0.83, L2 -0.6 %, against x 4e17 for "advective"). On
+  jittered and polygon meshes A^T (A = M L_X) is not a consistent adjoint, so the split is
+  O(1)-inconsistent (L2 error plateau 0.1-0.2, slope ~0) and D is large: it is worse there, hence not
+  the default. Not defined for 1-forms (M1 is singular on quad meshes; the symmetric part of M1 L_X
+  is the physical rate-of-strain term for non-Killing flows).
 """
 import math
 import warnings
@@ -28,6 +44,8 @@ from .operators import DEC
 from .solvers import MAX_DIRECT_ROWS, SolverError, solve
 
 SCHEMES = ("euler", "rk4", "crank_nicolson")
+#: the spatial operator: "advective" L_X itself (spec §5), "split" its skew-symmetrised form (0-forms)
+FORMS = ("advective", "split")
 #: explicit step limit in CFL steps; Crank–Nicolson is unconditionally stable (no sub-steps)
 CFL_FACTOR = {"euler": 0.2, "rk4": 1.0, "crank_nicolson": math.inf}
 
@@ -36,14 +54,27 @@ class AdvectionWarning(UserWarning):
     """dt exceeded the stable explicit step and was split into sub-steps."""
 
 
+class StepTooLarge(ValueError):
+    """The explicit scheme would need more than ``max_substeps`` sub-steps per step: ``substeps``
+    (needed), ``cfl`` (the CFL step), ``scheme``, ``dt``."""
+
+    def __init__(self, message, *, dt, cfl, substeps, scheme):
+        super().__init__(message)
+        self.dt, self.cfl, self.substeps, self.scheme = dt, cfl, substeps, scheme
+
+
 class AdvectionStates(list):
     """The recorded states (initial first); ``diagnostics[i]`` describes state i, ``times[i]`` its time,
-    ``substeps`` the sub-steps per step actually used, ``cfl_step`` the CFL step of the flow."""
+    ``substeps`` the sub-steps per step actually used, ``cfl_step`` the CFL step of the flow,
+    ``steps_done`` the steps computed (less than asked when the callback stopped the run; the last
+    computed state is then the last one recorded) and ``stopped`` whether the callback stopped it."""
 
     diagnostics: list
     times: list
     substeps: int
     cfl_step: float
+    steps_done: int
+    stopped: bool
 
 
 def cfl_time_step(mesh, X_flat):
@@ -71,51 +102,127 @@ def diagnostics(mesh, beta, k, mass=None):
     return {"l2": np.sqrt(np.einsum("ec,ec->c", b, M @ b)).tolist(), "max_abs": np.abs(b).max(axis=0).tolist()}
 
 
-def advect(mesh, X, beta, k, *, dt, steps, scheme="euler", record_every=1, max_substeps=1000):
+def skew_lie_matrix(mesh, X_flat, L=None):
+    """The skew-symmetric ("advective/conservative average") split of L_X on 0-forms (spec §5, §6.3):
+
+        L_split = M^-1 (K + D),   A = M L_X,   K = (A - A^T)/2,   D = diag(A^T 1)/2,   M = diag(A_v)
+
+    the discrete form of X.grad u = 1/2 [X.grad u + div(X u) - u div X]. Exactly (to round-off):
+    L_split 1 = 0 (A 1 = 0 because d0 1 = 0); 1^T M L_split u = 1^T M L_X u for every u (same mass
+    balance as L_X, since 1^T K = -(K 1)^T = (A^T 1)^T / 2); u^T M L_split u = u^T D u, so the
+    energy (1/2) u^T M u changes only through the discrete divergence D (K is skew). A^T 1 is the
+    weak discrete divergence of X (A^T 1 ~ -M div X): the split is exactly energy-conserving only
+    where that vanishes, and it is consistent only where A^T is a consistent discrete adjoint, i.e.
+    on regular meshes; see docs/advection.md for where it fails (jittered / polygon meshes).
+    ``L`` may pass the already assembled L_X on 0-forms.
+    """
+    if L is None:
+        L = DEC(mesh).lie_matrix(X_flat, 0)
+    a = mesh.vertex_areas
+    A = (sp.diags(a) @ L).tocsr()
+    col = np.asarray(A.sum(axis=0)).ravel()                      # A^T 1
+    S = 0.5 * (A - A.T) + sp.diags(0.5 * col)
+    return (sp.diags(1.0 / a) @ S).tocsr()
+
+
+def lie_operator(mesh, X_flat, k, form="advective"):
+    """The sparse transport operator of ``form`` (FORMS) on k-forms: L_X itself, or for k = 0 its
+    split :func:`skew_lie_matrix`. The split is not offered for 1-forms: there the symmetric part of
+    M1 L_X is the physical rate-of-strain term, and the 1-form inner product M1 is only positive
+    semi-definite on quad meshes (its hourglass kernel), so M1^-1 (skew part) does not exist."""
+    if form not in FORMS:
+        raise ValueError(f"form must be one of {FORMS}, not {form!r}")
+    if form == "split" and int(k) != 0:
+        raise ValueError("form='split' is only defined for 0-forms (docs/advection.md); use 'advective'")
+    L = DEC(mesh).lie_matrix(X_flat, k)
+    return L if form == "advective" else skew_lie_matrix(mesh, X_flat, L)
+
+
+class Advector:
+    """Time stepping of d beta/dt + L beta = 0 for a fixed flow, prepared once (what :func:`advect`
+    runs; also usable step by step, e.g. for a modal bake): ``advance(state, n)`` makes n steps of
+    ``dt``, each split into ``substeps`` equal sub-steps of ``h`` when dt exceeds the scheme's stable
+    explicit step ``limit`` = CFL_FACTOR[scheme] x ``cfl`` (the CFL step of the flow).
+
+    ``L`` is the operator (:func:`lie_operator`), ``flat`` the flow's 1-form. Raises ValueError for bad
+    arguments, StepTooLarge when more than ``max_substeps`` sub-steps would be needed, SolverError
+    when Crank–Nicolson's matrix cannot be factorised.
+    """
+
+    def __init__(self, mesh, X, k, *, dt, scheme="euler", form="advective", max_substeps=1000):
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme must be one of {SCHEMES}, not {scheme!r}")
+        k = int(k)
+        if k not in (0, 1):
+            raise ValueError(f"advect handles 0-forms and 1-forms, not {k}-forms")
+        dt = float(dt)
+        if not math.isfinite(dt) or dt < 0:
+            raise ValueError("need dt >= 0 (finite)")
+        self.mesh, self.k, self.dt, self.scheme, self.form = mesh, k, dt, scheme, form
+        self.flat = DEC(mesh).as_flat(X)
+        self.L = lie_operator(mesh, self.flat, k, form)
+        self.cfl = cfl_time_step(mesh, self.flat)
+        self.limit = CFL_FACTOR[scheme] * self.cfl
+        self.substeps = 1 if dt <= self.limit else math.ceil(dt / self.limit)
+        if self.substeps > max_substeps:
+            raise StepTooLarge(
+                f"dt = {dt:g} is {dt / self.cfl:.0f} CFL steps ({self.cfl:.3g}); {scheme} would need "
+                f"{self.substeps} sub-steps per step (limit {max_substeps}): use crank_nicolson or a "
+                f"smaller dt", dt=dt, cfl=self.cfl, substeps=self.substeps, scheme=scheme)
+        self.h = dt / self.substeps
+        self._step = _stepper(self.L, self.h, scheme)
+
+    def advance(self, state, steps=1):
+        """The state after ``steps`` steps of dt (a new array; ``state`` is not modified)."""
+        for _ in range(int(steps) * self.substeps):
+            state = self._step(state)
+        return state
+
+
+def advect(mesh, X, beta, k, *, dt, steps, scheme="euler", form="advective", record_every=1,
+           max_substeps=1000, callback=None):
     """Advect the k-form(s) ``beta`` (k = 0: (nV,) or (nV, c) channels, e.g. RGB; k = 1: (nE,) or
     (nE, c)) along X for ``steps`` steps of ``dt`` (module docstring); returns AdvectionStates.
 
     X: a callable P -> (m, 3), per-vertex (nV, 3) vectors, or its flat 1-form (nE,).
-    Raises ValueError for bad arguments and SolverError when Crank–Nicolson's solve fails.
+    form: "advective" (L_X, the default for both degrees) or "split" (0-forms: :func:`skew_lie_matrix`).
+    callback(i, steps, state) is called after every step i = 1..steps with the current state (do not
+    modify it); returning False stops the run: the states then end with the one of step i (recorded
+    even off the ``record_every`` grid) and ``stopped`` is True.
+    Raises ValueError for bad arguments (StepTooLarge for a hopeless explicit step) and SolverError
+    when Crank–Nicolson's solve fails or a state becomes non-finite.
     """
-    if scheme not in SCHEMES:
-        raise ValueError(f"scheme must be one of {SCHEMES}, not {scheme!r}")
     k = int(k)
-    if k not in (0, 1):
-        raise ValueError(f"advect handles 0-forms and 1-forms, not {k}-forms")
-    dt, steps, record_every = float(dt), int(steps), int(record_every)
-    if not math.isfinite(dt) or dt < 0 or steps < 0 or record_every < 1:
-        raise ValueError("need dt >= 0 (finite), steps >= 0 and record_every >= 1")
-    ops = DEC(mesh)
-    Xf = ops.as_flat(X)
+    steps, record_every = int(steps), int(record_every)
+    if steps < 0 or record_every < 1:
+        raise ValueError("need steps >= 0 and record_every >= 1")
     n = mesh.n_vertices if k == 0 else mesh.n_edges
     state = np.array(beta, dtype=np.float64)
-    if state.shape[:1] != (n,) or not np.isfinite(state).all():
+    if k in (0, 1) and (state.shape[:1] != (n,) or not np.isfinite(state).all()):
         raise ValueError(f"a {k}-form needs {n} finite values along its first axis, got shape {state.shape}")
-    L = ops.lie_matrix(Xf, k)
-    cfl = cfl_time_step(mesh, Xf)
-    limit = CFL_FACTOR[scheme] * cfl
-    sub = 1 if dt <= limit else math.ceil(dt / limit)
-    if sub > max_substeps:
-        raise ValueError(f"dt = {dt:g} is {dt / cfl:.0f} CFL steps ({cfl:.3g}); {scheme} would need {sub} "
-                         f"sub-steps per step (limit {max_substeps}): use crank_nicolson or a smaller dt")
-    if sub > 1:
-        warnings.warn(f"dt = {dt:g} exceeds the stable {scheme} step ({limit:.3g} = {CFL_FACTOR[scheme]:g} CFL "
-                      f"steps): each step is split into {sub} sub-steps", AdvectionWarning, stacklevel=2)
-    h = dt / sub
-    step = _stepper(L, h, scheme)
+    adv = Advector(mesh, X, k, dt=dt, scheme=scheme, form=form, max_substeps=max_substeps)
+    if adv.substeps > 1:
+        warnings.warn(f"dt = {adv.dt:g} exceeds the stable {scheme} step ({adv.limit:.3g} = "
+                      f"{CFL_FACTOR[scheme]:g} CFL steps): each step is split into {adv.substeps} sub-steps",
+                      AdvectionWarning, stacklevel=2)
     mass = None if k == 0 else inner_product_matrix(mesh, 1)
     out = AdvectionStates([state.copy()])
-    out.diagnostics, out.times, out.substeps, out.cfl_step = [diagnostics(mesh, state, k, mass)], [0.0], sub, cfl
+    out.diagnostics, out.times, out.substeps, out.cfl_step = [diagnostics(mesh, state, k, mass)], [0.0], \
+        adv.substeps, adv.cfl
+    out.steps_done, out.stopped = 0, False
     for i in range(1, steps + 1):
-        for _ in range(sub):
-            state = step(state)
+        state = adv.advance(state)
         if not np.isfinite(state).all():
             raise SolverError(f"step {i}: the advected form became non-finite (dt too large for {scheme})")
-        if i % record_every == 0 or i == steps:
+        out.steps_done = i
+        more = callback(i, steps, state) if callback is not None else None
+        out.stopped = more is not None and not more and i < steps
+        if i % record_every == 0 or i == steps or out.stopped:
             out.append(state.copy())
             out.diagnostics.append(diagnostics(mesh, state, k, mass))
-            out.times.append(i * dt)
+            out.times.append(i * adv.dt)
+        if out.stopped:
+            break
     return out
 
 

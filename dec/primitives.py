@@ -108,6 +108,33 @@ def torus(nu, nv, R=1.0, r=0.5, jitter=0.0, seed=0):
     return PolyMesh(verts, faces)
 
 
+def polygon_torus(nu, nv, R=1.0, r=0.5, jitter=0.0, seed=0):
+    """The :func:`torus` (nu even, nv a multiple of 3) with mixed faces, row by row in v: rows
+    b = 0 mod 3 merge pairs of quads along u into hexagons, rows b = 1 mod 3 split every quad into two
+    triangles (the diagonal alternating along u), rows b = 2 mod 3 stay quads; ``jitter`` moves
+    (u, v) as in :func:`torus` (tangentially). Used by the advection tests (docs/advection.md)."""
+    if nu % 2 or nv % 3:
+        raise ValueError(f"polygon_torus needs nu even and nv a multiple of 3, got {nu} x {nv}")
+    verts = torus(nu, nv, R, r, jitter, seed).vertices
+    idx = lambda a, b: (a % nu) * nv + (b % nv)
+    a, b = np.meshgrid(np.arange(0, nu, 2), np.arange(0, nv, 3), indexing="ij")
+    a, b = a.ravel(), b.ravel()
+    hexes = np.stack([idx(a, b), idx(a + 1, b), idx(a + 2, b), idx(a + 2, b + 1), idx(a + 1, b + 1),
+                      idx(a, b + 1)], axis=1)
+    a, b = np.meshgrid(np.arange(nu), np.arange(1, nv, 3), indexing="ij")
+    a, b = a.ravel(), b.ravel()
+    e, o = (a % 2 == 0), (a % 2 == 1)                    # alternating diagonals: no preferred direction
+    tris = np.concatenate([np.stack([idx(a, b), idx(a + 1, b), idx(a + 1, b + 1)], axis=1)[e],
+                           np.stack([idx(a, b), idx(a + 1, b + 1), idx(a, b + 1)], axis=1)[e],
+                           np.stack([idx(a, b), idx(a + 1, b), idx(a, b + 1)], axis=1)[o],
+                           np.stack([idx(a + 1, b), idx(a + 1, b + 1), idx(a, b + 1)], axis=1)[o]])
+    b = b + 1
+    quads = np.stack([idx(a, b), idx(a + 1, b), idx(a + 1, b + 1), idx(a, b + 1)], axis=1)
+    flat = np.concatenate([hexes.ravel(), tris.ravel(), quads.ravel()])
+    sizes = np.repeat([6, 3, 4], [len(hexes), len(tris), len(quads)])
+    return PolyMesh.from_csr(verts, np.concatenate([[0], np.cumsum(sizes)]), flat)
+
+
 def uv_sphere(nu, nv, radius=1.0):
     """UV sphere: nv - 2 rings of nu quads and a triangle fan at each pole, outward normals."""
     theta = np.pi * np.arange(1, nv) / nv

@@ -1,9 +1,10 @@
 """DEC Lie Advection: a colour or a vector field carried along a flow (``d beta/dt + L_X beta = 0``,
 dec/advection.py), baked into keyframed shape keys that play back and render with no add-on code.
 
-Thin glue: read the active mesh, the field and the flow (blender_mesh) -> the core's L_X, CFL
-sub-stepping and stepper, one frame at a time -> one shape key per frame on a hidden carrier ->
-keyframes, a Geometry Nodes modifier and (for colours) a material. What an artist relies on, and why:
+Thin glue: read the active mesh, the field and the flow (blender_mesh) -> the core's stepping
+helper dec.advection.Advector (L_X, CFL sub-stepping, the scheme; what dec.advect runs), advanced
+one frame at a time -> one shape key per frame on a hidden carrier -> keyframes, a Geometry Nodes
+modifier and (for colours) a material. What an artist relies on, and why:
 
 * What is advected: a colour attribute on the point domain (FLOAT_COLOR or BYTE_COLOR, read as
   linear RGB; each channel is a 0-form, alpha is not advected and plays back as 1), or a
@@ -365,20 +366,18 @@ class AdvectionBake:
         if need > MAX_BAKE_BYTES:
             raise BakeError(f"{self.n_frames} frames x {self.n_points:,} points need {need / 2**30:.1f} GiB "
                             f"of shape keys (limit {MAX_BAKE_BYTES / 2**30:.0f} GiB); bake fewer frames")
-        ops = dec.DEC(mesh)
         scheme = SCHEMES[s.scheme][0]
-        self.cfl = dec_advection.cfl_time_step(mesh, self.X)
-        limit = dec_advection.CFL_FACTOR[scheme] * self.cfl
-        self.substeps = 1 if s.dt <= limit else math.ceil(s.dt / limit)
-        if self.substeps > MAX_SUBSTEPS:
-            raise BakeError(f"dt = {s.dt:g} is {s.dt / self.cfl:.0f} CFL steps ({self.cfl:.3g}): "
-                            f"{SCHEMES[s.scheme][1]} would need {self.substeps} sub-steps per step "
-                            f"(limit {MAX_SUBSTEPS}); use Crank-Nicolson or a smaller dt")
         try:
-            L = ops.lie_matrix(self.X, self.k)
-            self._step = dec_advection._stepper(L, s.dt / self.substeps, scheme)
+            self.advector = dec_advection.Advector(mesh, self.X, self.k, dt=s.dt, scheme=scheme,
+                                                   max_substeps=MAX_SUBSTEPS)
+        except dec_advection.StepTooLarge as exc:
+            raise BakeError(f"dt = {s.dt:g} is {s.dt / exc.cfl:.0f} CFL steps ({exc.cfl:.3g}): "
+                            f"{SCHEMES[s.scheme][1]} would need {exc.substeps} sub-steps per step "
+                            f"(limit {MAX_SUBSTEPS}); use Crank-Nicolson or a smaller dt") from None
         except dec.SolverError as exc:
             raise BakeError(f"the {SCHEMES[s.scheme][1]} system cannot be solved: {exc}") from None
+        self.cfl, self.substeps = self.advector.cfl, self.advector.substeps
+        ops = dec.DEC(mesh)
         self.mass = ops.inner_product(1) if self.k == 1 else None
         self.state = self.beta0.copy()
 
@@ -457,8 +456,7 @@ class AdvectionBake:
         s, i = self.s, self.frames_done
         if i > 0:
             with np.errstate(over='ignore', invalid='ignore'):     # a blow-up is caught below
-                for _ in range(s.steps_per_frame * self.substeps):
-                    self.state = self._step(self.state)
+                self.state = self.advector.advance(self.state, s.steps_per_frame)
         values = self._values(self.state) if np.isfinite(self.state).all() else None
         if values is None or not np.isfinite(values).all() or np.abs(values).max(initial=0) > BLOW_UP:
             raise BakeError(f"frame {s.frame_start + i}: the advected field blew up ({SCHEMES[s.scheme][1]}): "

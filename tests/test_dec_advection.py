@@ -6,7 +6,7 @@ import pytest
 
 import dec
 from dec import primitives as P
-from dec.advection import AdvectionWarning, advect
+from dec.advection import AdvectionWarning, Advector, StepTooLarge, advect, lie_operator, skew_lie_matrix
 from dec.validation import torus_Y
 
 
@@ -95,3 +95,114 @@ def test_cfl_guard_substeps_and_refuses_hopeless_steps():
     assert st.substeps == 1 and np.abs(st[-1]).max() < 2 * np.abs(b0).max()
     with pytest.raises(ValueError):
         advect(m, rotation, b0[:-1], 0, dt=0.1, steps=1)
+
+
+# ------------------------------------------------------------------ the split (skew-symmetrised) operator
+
+def _split_and_L(m, X=rotation):
+    ops = dec.DEC(m)
+    Xf = ops.as_flat(X)
+    return skew_lie_matrix(m, Xf), ops.lie_matrix(Xf, 0)
+
+
+@pytest.mark.parametrize("make", [lambda: P.polygon_torus(24, 12, jitter=0.2, seed=2),
+                                  lambda: P.uv_sphere(16, 8), lambda: P.hexquad(8, jitter=0.2)],
+                         ids=["polygon torus", "uv sphere", "planar hexquad"])
+def test_split_identities(make):
+    m = make()
+    flow = lambda p: np.stack([-p[:, 1] + 0.3 * p[:, 2], p[:, 0], 0.2 + 0 * p[:, 0]], axis=1)   # not Killing
+    S, L = _split_and_L(m, flow)
+    a = m.vertex_areas
+    u = np.random.default_rng(1).standard_normal((m.n_vertices, 4))
+    scale = np.abs(a[:, None] * (L @ u)).sum()
+    np.testing.assert_allclose(S @ np.ones(m.n_vertices), 0, atol=1e-12 * np.abs(L).max())   # constants
+    np.testing.assert_allclose(a @ (S @ u), a @ (L @ u), atol=1e-12 * scale)                    # mass balance
+    A = a[:, None] * L.toarray()
+    D = 0.5 * A.sum(axis=0)
+    assert np.abs(D).max() > 1e-6 * np.abs(A).max()            # a real divergence term, so the test bites
+    energy = np.einsum("vc,vc->c", a[:, None] * (S @ u), u)
+    np.testing.assert_allclose(energy, np.einsum("v,vc->c", D, u * u), atol=1e-12 * scale)     # u^T M S u = u^T D u
+    K = a[:, None] * S.toarray() - np.diag(D)
+    np.testing.assert_allclose(K, -K.T, atol=1e-13 * np.abs(A).max())
+
+
+def _consistency(make, form):
+    e = []
+    for N in (12, 24, 48):
+        m = make(N)
+        p = m.vertices
+        f, exact = np.cos(_u(p)) * (1 + p[:, 2]), -np.sin(_u(p)) * (1 + p[:, 2])      # X.grad f = df/du
+        err = lie_operator(m, dec.DEC(m).as_flat(rotation), 0, form) @ f - exact
+        e.append(np.sqrt(m.vertex_areas @ err ** 2 / m.vertex_areas.sum()))
+    return -np.polyfit(np.log([12, 24, 48]), np.log(e), 1)[0], e
+
+
+def test_consistency_slopes():
+    slope, e = _consistency(lambda N: P.torus(2 * N, N), "split")
+    assert slope > 1.8, e                                   # 1.98 measured (regular quad torus)
+    slope, e = _consistency(lambda N: P.polygon_torus(2 * N, N, jitter=0.2, seed=1), "advective")
+    assert slope > 1.0, e                                   # 1.26 measured
+    slope, e = _consistency(lambda N: P.polygon_torus(2 * N, N, jitter=0.2, seed=1), "split")
+    assert slope < 0.3 and e[-1] > 0.1, e                   # the split's plateau (docs/advection.md): 0.18 at N = 48
+
+
+def _polygon_period(scheme, form="advective"):
+    m = P.polygon_torus(48, 24, jitter=0.05, seed=1)
+    b0 = np.cos(_u(m.vertices)) * (1 + m.vertices[:, 2])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AdvectionWarning)
+        st = advect(m, rotation, b0, 0, dt=2 * np.pi / 200, steps=200, scheme=scheme, form=form, record_every=200)
+    err = np.abs(st[-1] - b0).max() / np.abs(b0).max()
+    return err, st.diagnostics[-1]["l2"][0] / st.diagnostics[0]["l2"][0] - 1
+
+
+def test_jittered_polygon_torus_period():
+    """hexagons, triangles and quads, jittered: the default (advective) operator, one period."""
+    err = {s: _polygon_period(s) for s in ("euler", "rk4", "crank_nicolson")}
+    for s in ("rk4", "crank_nicolson"):
+        assert err[s][0] < 0.2 and err[s][0] < err["euler"][0], err       # 0.185 / 0.186 vs 0.217 measured
+        assert abs(err[s][1]) < 0.01 < err["euler"][1], err               # -2.1e-3 vs +4.7e-2
+    split_err, _ = _polygon_period("rk4", "split")
+    assert split_err > 5 * err["rk4"][0]                                  # 14.1: why split is not the default
+
+
+def test_split_tames_the_uv_sphere_poles():
+    m = P.uv_sphere(32, 16)
+    b0 = m.vertices[:, 2] + np.cos(3 * _u(m.vertices)) * (1 - m.vertices[:, 2] ** 2)
+    flow = lambda p: np.stack([0 * p[:, 0], -p[:, 2], p[:, 1]], axis=1)          # rotation about x
+    st = advect(m, flow, b0, 0, dt=2 * np.pi / 400, steps=400, scheme="rk4", form="split", record_every=400)
+    growth = st.diagnostics[-1]["l2"][0] / st.diagnostics[0]["l2"][0] - 1
+    assert np.abs(st[-1] - b0).max() / np.abs(b0).max() < 1.0 and abs(growth) < 0.02      # 0.83, -6.5e-3
+    with np.errstate(over="ignore", invalid="ignore"):
+        adv = advect(m, flow, b0, 0, dt=2 * np.pi / 400, steps=400, scheme="rk4", record_every=400)
+    assert adv.diagnostics[-1]["l2"][0] > 1e3 * adv.diagnostics[0]["l2"][0]     # advective: x 4e17 (pole fans)
+
+
+def test_split_is_zero_forms_only_and_forms_are_checked():
+    m = P.torus(12, 6)
+    with pytest.raises(ValueError, match="0-forms"):
+        advect(m, rotation, np.zeros(m.n_edges), 1, dt=0.1, steps=1, form="split")
+    with pytest.raises(ValueError, match="form"):
+        advect(m, rotation, np.zeros(m.n_vertices), 0, dt=0.1, steps=1, form="skew")
+
+
+def test_callback_progress_and_early_stop():
+    m = P.torus(24, 12)
+    b0 = np.cos(_u(m.vertices))
+    seen = []
+
+    def cb(i, steps, state):
+        seen.append((i, steps, state.copy()))
+        return i < 5
+    st = advect(m, rotation, b0, 0, dt=0.02, steps=20, scheme="rk4", record_every=3, callback=cb)
+    assert [s[0] for s in seen] == [1, 2, 3, 4, 5] and seen[0][1] == 20
+    assert st.stopped and st.steps_done == 5 and np.allclose(st.times, [0, 0.06, 0.1])
+    full = advect(m, rotation, b0, 0, dt=0.02, steps=20, scheme="rk4", record_every=1, callback=lambda *a: None)
+    assert not full.stopped and full.steps_done == 20 and len(full) == 21
+    np.testing.assert_array_equal(st[-1], full[5])
+    np.testing.assert_array_equal(seen[2][2], full[3])
+    stepper = Advector(m, rotation, 0, dt=0.02, scheme="rk4")
+    np.testing.assert_array_equal(stepper.advance(b0, 5), full[5])
+    with pytest.raises(StepTooLarge) as info:
+        Advector(m, rotation, 0, dt=100.0, scheme="euler", max_substeps=10)
+    assert info.value.substeps > 10 and info.value.cfl == full.cfl_step
