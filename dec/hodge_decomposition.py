@@ -3,29 +3,51 @@
     omega = d0 alpha + W^-1 d1^T mu + gamma          (exact + coexact + harmonic)
 
 is the W-orthogonal Hodge decomposition of the cochain complex V --d0--> E --d1--> F for a symmetric
-positive definite 1-form inner product W (``inner``):
-* "aw11" (default): Alexa–Wardetzky's polygon inner product, sum_f (1/|f|) Bbar Bbar^T + C C^T per face
-  (PV's own 1-form inner product of spec §3.4 plus the kernel completion that makes it definite; exact
-  for constant fields on planar faces, so the parts converge on irregular meshes too);
-* "dual": the diagonal barycentric-dual star w_e = |e*| / |e| (e* from the adjacent face centroids to
-  the edge midpoint). Fastest, but consistent only where the dual is orthogonal (regular grids): on a
-  0.2-jittered torus the parts plateau at ~20 % error.
-The exact part solves the SPD system (d0^T W d0) alpha = d0^T W omega (for "aw11" the AW11 stiffness)
-by conjugate gradients; the harmonic part is the W-projection onto b1 harmonic representatives built
-from tree–cotree cohomology generators (b1 more such solves); the coexact part is what remains. No
-inverse of W is ever needed.
+positive definite 1-form inner product W. The exact part solves the SPD system
+(d0^T W d0) alpha = d0^T W omega by a sparse Cholesky/CG solve; the harmonic part is the W-projection
+onto b1 harmonic representatives built from tree–cotree cohomology generators (b1 more such solves);
+the coexact part is what remains. No inverse of W is ever needed.
 
-and, for any mesh, exactly (to solver tolerance where a solve is involved):
-* d1 (d0 alpha) = 0 (exact part is closed: exactly, integer incidence);
-* the three parts are mutually W-orthogonal (<d0 a, W^-1 d1^T m>_W = a^T d0^T d1^T m = 0 exactly);
-* gamma is closed (d1 gamma = 0) and W-coclosed (d0^T W gamma = 0);
+Choosing W: ``laplacian=`` (the documented way; default "pv") names an entry of the Laplacian
+registry ``dec.LAPLACIANS``, and the decomposition uses the 1-form inner product that belongs to it
+(LAPLACIAN_INNER_PRODUCTS):
+* "aw11": AW11's own inner product sum_f (1/|f|) Bbar Bbar^T + lam C C^T (lam from the registry's
+  default, 1), so d0^T W d0 IS the aw11 stiffness: the vertex potential alpha solves exactly the
+  aw11 Poisson problem.
+* "pv" (default): PV's Delta_0 = -star2 d1 star1 d0 is not symmetric, so it is d0^T W d0 for no W.
+  Its 1-form inner product (spec §3.4, the one consistent with star1) is sum_f (1/|f|) Bbar Bbar^T,
+  i.e. AW11 with lam = 0, which is only positive SEMI-definite (rank 2 per face: the spurious kernel
+  of spec §8.2). The decomposition uses it completed on that kernel, AW11 with lam = 1.
+* "pv_stable": PV plus lam_hg x the hourglass stiffness sum_f D^T C C^T D, which is exactly that
+  kernel completion, so again AW11 with lam = lam_hg (registry default 1). (Its gradient-jump term
+  couples neighbouring faces and is not part of a per-face 1-form inner product; it is left out.)
+The other registry entries (cotan, degoes20, bunge20, umbrella, ...) define no 1-form inner product
+here and raise a ValueError that lists the valid choices.
+``inner=`` names the inner product directly and takes precedence over the default laplacian:
+* "aw11": as above (lam = 1); exact for constant fields on planar faces, so the parts converge on
+  irregular meshes too (first order in the W-norm on jittered polygon tori, tests/test_dec_hodge.py);
+* "dual": the diagonal barycentric-dual star w_e = |e*| / |e| (e* from the adjacent face centroids to
+  the edge midpoint). Fastest, but consistent only where the dual is orthogonal (regular grids): on
+  jittered tori the parts plateau at 20-40 % error and do not converge.
+
+Which identities hold, for every choice of W (measured and returned in ``residuals``):
+* d1 (d0 alpha) = 0 EXACTLY (integer incidence: d1 d0 = 0 entry by entry; ~1e-17 in floating point);
+* exactly in exact arithmetic, to solver tolerance in practice (~1e-14 relative):
+  - delta_W (delta_W beta) = 0, i.e. the coexact part is W-coclosed, d0^T W coexact = 0
+    (``codiff_W_coexact``; for coexact = W^-1 d1^T beta it is (d1 d0)^T beta = 0);
+  - gamma is closed, d1 gamma = 0 (``d1_harmonic``), and W-coclosed, d0^T W gamma = 0
+    (``codiff_W_harmonic``);
+  - the three parts are mutually W-orthogonal (``cos_*``; <d0 a, W^-1 d1^T m>_W = a^T d0^T d1^T m = 0);
+* NOT zero by design: PV's own codifferential delta_1 = -star2 d1 star1 is not the W-adjoint (its
+  stars do not square to -1, spec §3.2, §8.1), so delta_1^PV of the coexact and the harmonic parts
+  (``codiff_pv_coexact``, ``codiff_pv_harmonic``) is O(h) on irregular meshes (~1e-3 with W = AW11,
+  ~1e-2 with "dual", relative, on a 2.6k-vertex jittered polygon torus) and round-off only on
+  regular ones. This is the issue's "delta_1 (delta beta) = 0 does not hold with PV's stars".
 * the harmonic space has dimension b1 = |E| - rank d1 - rank d0 (2 genus on closed orientable
   surfaces; on a connected surface with b > 0 boundary loops, 2 genus + b - 1: these gamma satisfy
   the "absolute" boundary conditions, no flux through the boundary).
 The coexact potential is reported as the 2-form beta = mu (so coexact = W^-1 d1^T beta, the
-W-adjoint codifferential delta_W beta). PV's own codifferential delta_1 = -star2 d1 star1 is *not* the
-W-adjoint (its stars do not square to -1, spec §3.2, §8.1), so delta_1^PV of the coexact and harmonic
-parts is not zero; it is measured and returned (``residuals``) to show the difference.
+W-adjoint codifferential delta_W beta).
 """
 from dataclasses import dataclass, field
 
@@ -47,6 +69,10 @@ class HodgeDecomposition:
     alpha: np.ndarray
     beta: np.ndarray
     residuals: dict = field(default_factory=dict)
+    #: share of |omega|_W^2 per part ("exact", "coexact", "harmonic"); they sum to 1 (W-orthogonality)
+    energy: dict = field(default_factory=dict)
+    #: the inner product W used ("aw11" or "dual")
+    inner: str = "aw11"
 
 
 def dual_edge_weights(mesh):
@@ -90,14 +116,53 @@ class _Potential:
         return x - means[self.labels].reshape(x.shape)
 
 
-def inner_product(mesh, inner="aw11"):
-    """The SPD 1-form Gram matrix W of ``inner`` (module docstring), E x E sparse."""
+#: The 1-form inner products ``inner=`` accepts.
+INNER_PRODUCTS = ("aw11", "dual")
+
+#: Registry Laplacians (dec.LAPLACIANS) with a 1-form inner product: name -> (inner, registry
+#: parameter that is AW11's lam, or None for lam = 1). See the module docstring for why.
+LAPLACIAN_INNER_PRODUCTS = {"pv": ("aw11", None), "pv_stable": ("aw11", "lam_hg"), "aw11": ("aw11", "lam")}
+
+
+def resolve_inner_product(laplacian="pv", inner=None):
+    """(inner product name, lam) for ``laplacian`` (a registry name, module docstring) or, taking
+    precedence over the default laplacian "pv", ``inner`` ("aw11" | "dual"). ValueError naming the
+    valid choices for anything else, and for an explicit laplacian that conflicts with ``inner``."""
+    laplacian = "pv" if laplacian is None else laplacian
+    if laplacian not in LAPLACIAN_INNER_PRODUCTS:
+        from .laplacians import LAPLACIANS
+        why = ("is a registry Laplacian without a 1-form inner product W (its stiffness is not "
+               "d0^T W d0 for an SPD W built here)" if laplacian in LAPLACIANS else "is not a registry Laplacian")
+        raise ValueError(f"laplacian={laplacian!r} {why}; the Hodge decomposition takes laplacian="
+                         f"{' | '.join(map(repr, LAPLACIAN_INNER_PRODUCTS))}, or inner='dual' for the "
+                         f"barycentric-dual inner product")
+    name, param = LAPLACIAN_INNER_PRODUCTS[laplacian]
+    if param is None:
+        lam = 1.0
+    else:
+        from .laplacians import LAPLACIANS
+        lam = float(LAPLACIANS[laplacian].params[param])
+    if inner is None:
+        return name, lam
+    if inner not in INNER_PRODUCTS:
+        raise ValueError(f"inner must be one of {' | '.join(map(repr, INNER_PRODUCTS))}, not {inner!r}")
+    if laplacian != "pv" and inner != name:
+        raise ValueError(f"laplacian={laplacian!r} uses the {name!r} inner product, not inner={inner!r}; "
+                         f"give only one of the two")
+    return inner, (lam if inner == name else 1.0)
+
+
+def inner_product(mesh, inner="aw11", lam=1.0):
+    """The SPD 1-form Gram matrix W of ``inner`` (module docstring), E x E sparse; ``lam`` is the
+    weight of AW11's kernel completion (must be > 0 for W to be definite)."""
     if inner == "aw11":
+        if not lam > 0:
+            raise ValueError(f"the AW11 inner product needs lam > 0 to be positive definite, not {lam}")
         from .laplacians.aw11 import aw11_one_form_inner_product
-        return aw11_one_form_inner_product(mesh, 1.0)
+        return aw11_one_form_inner_product(mesh, lam)
     if inner == "dual":
         return sp.diags(dual_edge_weights(mesh)).tocsr()
-    raise ValueError(f"inner must be 'aw11' or 'dual', not {inner!r}")
+    raise ValueError(f"inner must be one of {', '.join(map(repr, INNER_PRODUCTS))}, not {inner!r}")
 
 
 def cohomology_generators(mesh):
@@ -160,16 +225,18 @@ def cohomology_generators(mesh):
     return Z
 
 
-def harmonic_basis(mesh, *, inner="aw11", tol=1e-10, potential=None):
-    """A W-orthonormal basis (nE, b1) of the harmonic 1-forms (closed and W-coclosed).
+def harmonic_basis(mesh, *, laplacian="pv", inner=None, tol=1e-10, potential=None, W=None):
+    """A W-orthonormal basis (nE, b1) of the harmonic 1-forms (closed and W-coclosed); W is chosen by
+    ``laplacian`` / ``inner`` as for :func:`hodge_decomposition` (or passed in as the matrix ``W``).
 
     h = z - d0 alpha(z) for the cohomology generators z (their harmonic representatives: a closed form
     minus its exact part), then orthonormalised with the W-Gram matrix of the b1 representatives.
     """
+    if W is None:
+        W = inner_product(mesh, *resolve_inner_product(laplacian, inner))
     Z = cohomology_generators(mesh)
     if Z.shape[1] == 0:
         return Z
-    W = inner_product(mesh, inner)
     d0 = DEC(mesh).d0
     potential = potential or _Potential((d0.T @ W @ d0).tocsr(), mesh.vertex_components[1], tol)
     H = Z - d0 @ potential(d0.T @ (W @ Z))
@@ -179,18 +246,25 @@ def harmonic_basis(mesh, *, inner="aw11", tol=1e-10, potential=None):
     return H @ (evecs / np.sqrt(evals))
 
 
-def hodge_decomposition(mesh, omega, *, inner="aw11", components=3, tol=1e-10):
+def hodge_decomposition(mesh, omega, *, laplacian="pv", components=3, inner=None, tol=1e-10):
     """Decompose a 1-form ``omega`` (nE,) into exact, coexact and harmonic parts (module docstring).
+
+    ``laplacian``: "pv" (default), "pv_stable" or "aw11", the registry Laplacian whose 1-form inner
+    product W the parts are orthogonal in (all three give AW11's inner product, with the registry's
+    lam); any other name raises ValueError listing these. ``inner`` ("aw11" | "dual") names W
+    directly instead (it overrides the default laplacian; a conflicting explicit laplacian raises).
 
     exact = d0 alpha (W-projection onto im d0, one SPD vertex solve); harmonic = W-projection of the
     rest r = omega - exact onto the harmonic basis (b1 more vertex solves, see harmonic_basis);
     coexact = r - harmonic, which lies in (im d0 + H)^perp_W = im W^-1 d1^T; its 2-form potential beta
     (coexact = W^-1 d1^T beta) solves the consistent (d1 d1^T) beta = d1 W coexact by CG.
     ``components=2`` folds the harmonic part into the coexact one (omega = exact + rest).
-    ``residuals``: |A x|_max / (|A|_inf |omega|_max) for A x = d1 exact, d1 harmonic, d0^T W harmonic
-    (W-coclosedness), W coexact - d1^T beta (the potential), delta_1^PV coexact and delta_1^PV
-    harmonic (not zero by design, see the module docstring); the W-cosines between the parts; and
-    |exact + coexact + harmonic - omega|_max / |omega|_max.
+    ``residuals``: |A x|_max / (|A|_inf |omega|_max) for A x = d1 exact (0 exactly), d1 harmonic,
+    d0^T W harmonic and d0^T W coexact (W-coclosedness: delta_W gamma, delta_W (delta_W beta)),
+    W coexact - d1^T beta (the potential), delta_1^PV coexact and delta_1^PV harmonic (not zero by
+    design, see the module docstring); the W-cosines between the parts; and
+    |exact + coexact + harmonic - omega|_max / |omega|_max. ``energy``: each part's share of
+    |omega|_W^2. ``inner``: "aw11" or "dual", the W used.
     """
     if not isinstance(mesh, PolyMesh):
         raise TypeError("hodge_decomposition needs a dec.PolyMesh")
@@ -199,14 +273,15 @@ def hodge_decomposition(mesh, omega, *, inner="aw11", components=3, tol=1e-10):
         raise ValueError(f"omega must be a 1-form with {mesh.n_edges} edge values, got shape {omega.shape}")
     if components not in (2, 3):
         raise ValueError("components must be 2 or 3")
+    inner, lam = resolve_inner_product(laplacian, inner)
     ops = DEC(mesh)
-    W = inner_product(mesh, inner)
+    W = inner_product(mesh, inner, lam)
     d0, d1 = ops.d0, ops.d1
     potential = _Potential((d0.T @ W @ d0).tocsr(), mesh.vertex_components[1], tol)
     alpha = potential(d0.T @ (W @ omega))
     exact = d0 @ alpha
     rest = omega - exact
-    H = harmonic_basis(mesh, inner=inner, tol=tol, potential=potential)
+    H = harmonic_basis(mesh, tol=tol, potential=potential, W=W)
     harmonic = H @ (H.T @ (W @ rest))
     coexact = rest - harmonic
     beta = _face_potential(mesh, d1, W @ coexact, tol)
@@ -223,6 +298,7 @@ def hodge_decomposition(mesh, omega, *, inner="aw11", components=3, tol=1e-10):
         "d1_exact": rel(d1, exact),
         "d1_harmonic": rel(d1, harmonic),
         "codiff_W_harmonic": rel(codiff_W, harmonic),
+        "codiff_W_coexact": rel(codiff_W, coexact),
         "coexact_potential": float(np.abs(W @ coexact - d1.T @ beta).max() / (abs(W).sum(axis=1).max() * scale)),
         "codiff_pv_coexact": rel(delta1, coexact),
         "codiff_pv_harmonic": rel(delta1, harmonic),
@@ -232,7 +308,10 @@ def hodge_decomposition(mesh, omega, *, inner="aw11", components=3, tol=1e-10):
                        (coexact, harmonic, "cos_coexact_harmonic")):
         na, nb = np.sqrt(a @ (W @ a)), np.sqrt(b @ (W @ b))
         res[name] = float(abs(a @ (W @ b)) / (na * nb)) if na > 0 and nb > 0 else 0.0
-    return HodgeDecomposition(exact, coexact, harmonic, alpha, beta, res)
+    total = float(omega @ (W @ omega))
+    energy = {name: (float(f @ (W @ f)) / total if total > 0 else 0.0)
+              for name, f in (("exact", exact), ("coexact", coexact), ("harmonic", harmonic))}
+    return HodgeDecomposition(exact, coexact, harmonic, alpha, beta, res, energy, inner)
 
 
 def _face_potential(mesh, d1, target, tol):

@@ -21,7 +21,9 @@ What an artist relies on, and why:
   ``dec_harmonic`` (both; zero on a sphere, 2 genus dimensions on a closed surface) and ``dec_field``
   (their sum = the sharp of omega, the input as the decomposition saw it); FLOAT ``dec_alpha`` on
   points (the potential) and ``dec_beta`` on faces (the 2-form potential as a density, beta / |f|).
-  Existing attributes of those names are replaced; Blender's renamed names are the ones used.
+  Existing attributes of those names are replaced; Blender's renamed names are the ones used. A
+  vertex group or UV map of one of those names is never replaced: the run is refused with an ERROR
+  that names it (Blender keeps one namespace for attributes, vertex groups and UV maps).
 * Inner product: "AW11 (consistent)" (Alexa-Wardetzky's polygon inner product, converges on
   irregular meshes) or "Dual (fast)" (barycentric dual edge weights; exact only on regular grids).
   The parts are orthogonal in that inner product; the INFO line gives their energy shares, the
@@ -35,13 +37,15 @@ What an artist relies on, and why:
 
 import time
 import traceback
+import zlib
 
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty
 
 from .. import dec
-from ..dec.hodge_decomposition import betti1, inner_product
+from ..dec.curvature import vertex_normals  # noqa: F401  (also used by tests as hodge.vertex_normals)
+from ..dec.hodge_decomposition import betti1
 from . import blender_mesh, hodge_arrows
 from .smooth import MERGE_HINT, MESH_ERROR_HINTS, zero_length_edge
 
@@ -145,13 +149,6 @@ def builtin_field(kind, vertices, axis="Z", seed=0):
 
 # ---------------------------------------------------------------------------------- the computation
 
-def vertex_normals(mesh):
-    """Unit area-weighted vertex normals of a dec.PolyMesh (for the normal share of the input)."""
-    n = mesh.sum_over(mesh.face_vertices, mesh.face_vector_areas[mesh.corner_face], mesh.n_vertices)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return n / np.linalg.norm(n, axis=1, keepdims=True)
-
-
 def normal_share(X, normals):
     """|<X, n>|^2 / |X|^2 summed over the samples (0 for a tangent field)."""
     total = float(np.sum(X * X))
@@ -172,11 +169,7 @@ def decompose(mesh, omega, *, inner="aw11", components=3, domain="POINT"):
               for name, form in zip(OUTPUT_VECTORS, (res.exact, res.coexact, res.harmonic, omega))}
     values[ALPHA_ATTRIBUTE] = res.alpha
     values[BETA_ATTRIBUTE] = res.beta / mesh.face_areas
-    W = inner_product(mesh, inner)
-    total = float(omega @ (W @ omega))
-    energy = {name: (float(f @ (W @ f)) / total if total > 0 else 0.0)
-              for name, f in (("exact", res.exact), ("coexact", res.coexact), ("harmonic", res.harmonic))}
-    return values, {"residuals": res.residuals, "b1": betti1(mesh), "energy": energy,
+    return values, {"residuals": res.residuals, "b1": betti1(mesh), "energy": res.energy,
                     "seconds": time.perf_counter() - start}
 
 
@@ -203,17 +196,50 @@ def _summary(ob, source, mesh, info, inner_label, domain, names, seconds, normal
 _ITEMS_CACHE = []       # Blender needs the dynamic enum's strings kept alive by Python
 
 
+def attribute_number(name, taken=()):
+    """The enum number of the attribute ``name`` in the Field menu: derived from the name (crc32), not
+    from its position in the list, because Blender stores an enum choice as its number. With position
+    numbers, the outputs this operator adds shift the input's number, and the redo panel (drawn on
+    the mesh after the run) showed an output as the Field that was decomposed. ``taken``: numbers
+    already given (a crc32 collision moves on to the next free number)."""
+    span = 2 ** 31 - 1 - _FIRST_ATTRIBUTE_NUMBER
+    number = _FIRST_ATTRIBUTE_NUMBER + zlib.crc32(name.encode("utf-8")) % span
+    while number in taken:
+        number = _FIRST_ATTRIBUTE_NUMBER + (number - _FIRST_ATTRIBUTE_NUMBER + 1) % span
+    return number
+
+
 def source_items(self, context):
     """Built-in fields, then the active mesh's FLOAT_VECTOR point / face attributes."""
     items = [(ident, label, tip, number) for ident, label, tip, number in BUILTIN_FIELDS]
     ob = getattr(context, "active_object", None) if context is not None else None
     if ob is not None and ob.type == 'MESH':
-        for i, (name, domain) in enumerate(blender_mesh.vector_attributes(ob.data)):
+        taken = set()
+        for name, domain in blender_mesh.vector_attributes(ob.data):
+            number = attribute_number(name, taken)
+            taken.add(number)
             items.append((ATTRIBUTE_PREFIX + name, f"{name} ({domain.lower()})",
-                          f"The FLOAT_VECTOR {domain.lower()} attribute '{name}'",
-                          _FIRST_ATTRIBUTE_NUMBER + i))
+                          f"The FLOAT_VECTOR {domain.lower()} attribute '{name}'", number))
     _ITEMS_CACHE[:] = items
     return _ITEMS_CACHE
+
+
+class InputError(ValueError):
+    """The chosen input cannot be used (worded for the ERROR report); nothing was changed."""
+
+
+def output_name_clash(ob):
+    """The text "vertex group 'dec_exact' ..." when a vertex group or UV map of ``ob`` has the name of
+    an output attribute, else None. Blender shares one namespace between them: Mesh.attributes.new
+    returns None for such a name (the write then failed half-way), and a UV map would be replaced."""
+    outputs = (*OUTPUT_VECTORS, ALPHA_ATTRIBUTE, BETA_ATTRIBUTE)
+    for kind, names in (("vertex group", [g.name for g in ob.vertex_groups]),
+                        ("UV map", [u.name for u in ob.data.uv_layers])):
+        clash = [n for n in outputs if n in names]
+        if clash:
+            return (f"the {kind} '{clash[0]}' has the name of an output attribute; rename it (the outputs "
+                    f"are {', '.join(outputs)})")
+    return None
 
 
 class MESH_OT_dec_hodge_decompose(bpy.types.Operator):
@@ -296,6 +322,10 @@ parts, written as attributes dec_exact, dec_coexact, dec_harmonic and optionally
             self.report({'ERROR'}, f"{ob.name}: the modifier '{mod.name}' is not a Geometry Nodes "
                                    f"modifier; rename it so the arrows can be added")
             return {'CANCELLED'}
+        clash = output_name_clash(ob)
+        if clash:
+            self.report({'ERROR'}, f"{ob.name}: {clash}; nothing was changed")
+            return {'CANCELLED'}
         wm = context.window_manager
         wm.progress_begin(0, 4)
         mesh = None
@@ -314,11 +344,16 @@ parts, written as attributes dec_exact, dec_coexact, dec_harmonic and optionally
                 bad = [name for name, v in values.items() if not np.isfinite(v).all()]
                 if bad:
                     raise dec.SolverError(f"the result has non-finite values in {', '.join(bad)}")
+                if self.arrows:             # built (and checked) before anything is written
+                    hodge_arrows.ensure_node_group()
             except dec.MeshError as exc:
                 hint = MESH_ERROR_HINTS.get(exc.kind)
                 hint = hint.replace(_HINT_OWNER, "The Hodge decomposition") if hint else ""
                 self.report({'ERROR'}, f"{ob.name}: cannot decompose a field on this mesh: {exc}"
                                        + (f". {hint}" if hint else ""))
+                return {'CANCELLED'}
+            except InputError as exc:
+                self.report({'ERROR'}, f"{ob.name}: {exc}; nothing was changed")
                 return {'CANCELLED'}
             except (dec.SolverError, ValueError, KeyError) as exc:
                 short = zero_length_edge(mesh)      # the usual cause of non-finite inner products
@@ -351,24 +386,27 @@ parts, written as attributes dec_exact, dec_coexact, dec_harmonic and optionally
         if self.source.startswith(ATTRIBUTE_PREFIX):
             name = self.source[len(ATTRIBUTE_PREFIX):]
             if name not in ob.data.attributes:
-                raise ValueError(f"the mesh has no attribute '{name}' any more")
-            domain, X = blender_mesh.read_vector_attribute(ob.data, name)
+                raise InputError(f"the mesh has no attribute '{name}' any more")
+            try:
+                domain, X = blender_mesh.read_vector_attribute(ob.data, name)
+            except ValueError as exc:
+                raise InputError(str(exc)) from None
             if domain == 'POINT':
                 X = X[mesh.vertex_ids]
                 ids, what, normals = mesh.vertex_ids, "vertex", vertex_normals(mesh)
             elif domain == 'FACE':
                 ids, what, normals = np.arange(mesh.n_faces), "face", mesh.face_normals
             else:
-                raise ValueError(f"attribute '{name}' is on the {domain} domain; use a point or face attribute")
+                raise InputError(f"attribute '{name}' is on the {domain} domain; use a point or face attribute")
             finite = np.isfinite(X).all(axis=1)
             if not finite.all():
                 i, count = int(np.flatnonzero(~finite)[0]), int((~finite).sum())
-                raise ValueError(f"attribute '{name}' has a non-finite vector at {what} {int(ids[i])} "
+                raise InputError(f"attribute '{name}' has a non-finite vector at {what} {int(ids[i])} "
                                  f"({count} such {what}{'s' * (count != 1)}); the Spreadsheet editor lists it")
             omega = dec.flat(mesh, X, at="vertices" if domain == 'POINT' else "faces")
             return omega, f"attribute '{name}' ({domain.lower()})", normal_share(X, normals)
         if self.source not in {ident for ident, _, _, _ in BUILTIN_FIELDS}:
-            raise ValueError(f"unknown field {self.source!r}; choose a built-in field or a vector attribute")
+            raise InputError(f"unknown field {self.source!r}; choose a built-in field or a vector attribute")
         fn = builtin_field(self.source, mesh.vertices, axis=self.axis, seed=self.seed)
         label = next(label for ident, label, _, _ in BUILTIN_FIELDS if ident == self.source)
         normal = normal_share(fn(mesh.vertices), vertex_normals(mesh))

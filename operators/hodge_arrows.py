@@ -64,7 +64,16 @@ def ensure_material():
     if mat is not None:
         return mat
     mat = bpy.data.materials.new(MATERIAL_NAME)
-    mat[ARROWS_MARKER] = ARROWS_VERSION
+    try:
+        _fill_material(mat)
+    except BaseException:               # never leave a half-built material behind (it would not be reused)
+        bpy.data.materials.remove(mat)
+        raise
+    mat[ARROWS_MARKER] = ARROWS_VERSION  # marked only once complete: a marked material is reused as is
+    return mat
+
+
+def _fill_material(mat):
     if mat.node_tree is None:               # Blender < 5.0; 5.0 gives new materials nodes (use_nodes is deprecated)
         mat.use_nodes = True
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
@@ -83,7 +92,6 @@ def ensure_material():
     links.new(inst.outputs["Color"], add.inputs[7])
     links.new(add.outputs[2], bsdf.inputs["Base Color"])
     mat.diffuse_color = RAMP[-1][1]
-    return mat
 
 
 def _socket(node, name, kind=None, out=False):
@@ -100,8 +108,20 @@ def _socket(node, name, kind=None, out=False):
 
 
 def _build_group():
+    """A new, complete "DEC Arrows" group. It is marked as ours only once every node is in place, and
+    removed when building fails (a Blender whose nodes differ): a marked group is reused as it is, so
+    a half-built one would otherwise draw nothing in every later run and every saved file."""
     ng = bpy.data.node_groups.new(GROUP_NAME, 'GeometryNodeTree')
+    try:
+        _fill_group(ng)
+    except BaseException:
+        bpy.data.node_groups.remove(ng)
+        raise
     ng[ARROWS_MARKER] = ARROWS_VERSION
+    return ng
+
+
+def _fill_group(ng):
     ng.description = "Draws a vector attribute as arrows coloured by magnitude (DEC Polygon Tools)"
     iface = ng.interface
     iface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
@@ -234,7 +254,6 @@ def _build_group():
     L.new(inp["Geometry"], join.inputs["Geometry"])
     L.new(join.outputs["Geometry"], gout.inputs[0])
     gout.location = (x[0], 0)
-    return ng
 
 
 def ensure_node_group():

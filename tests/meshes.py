@@ -35,6 +35,29 @@ def mixed_planar(seed=3):
     return dec.PolyMesh(m.vertices, out)
 
 
+def polygon_torus(N, jitter=0.25, seed=0, R=1.0, r=0.5):
+    """A jittered 2N x N torus (P.torus: vertices moved along the surface by ``jitter`` cells) with
+    mixed faces: in every third ring the quads are merged in pairs into hexagons, in the next one
+    split into triangles (diagonals alternating), the third ring keeps its quads. N a multiple of 3."""
+    nu, nv = 2 * N, N
+    m = P.torus(nu, nv, R, r, jitter=jitter, seed=seed)
+    idx = lambda a, b: (a % nu) * nv + (b % nv)          # noqa: E731  (P.torus's vertex numbering)
+    faces = []
+    for b in range(nv):
+        a = np.arange(nu)
+        q = np.stack([idx(a, b), idx(a + 1, b), idx(a + 1, b + 1), idx(a, b + 1)], axis=1)
+        if b % 3 == 0:                                       # hexagons: quads (a, a+1) merged
+            faces += [list(f) for f in np.stack([q[0::2, 0], q[0::2, 1], q[1::2, 1], q[1::2, 2],
+                                                 q[0::2, 2], q[0::2, 3]], axis=1)]
+        elif b % 3 == 1:                                     # triangles, alternating diagonals
+            even, odd = q[0::2], q[1::2]
+            faces += [list(f) for f in np.concatenate([even[:, [0, 1, 3]], even[:, [1, 2, 3]],
+                                                       odd[:, [0, 1, 2]], odd[:, [0, 2, 3]]])]
+        else:
+            faces += [list(f) for f in q]
+    return dec.PolyMesh(m.vertices, faces)
+
+
 PLANAR = {
     "tri grid": lambda: P.grid(6, "tri"),
     "quad grid": lambda: P.grid(6, "quad"),

@@ -1,12 +1,14 @@
 """Helmholtz–Hodge decomposition (dec.hodge_decomposition): exact identities and recovery of known parts."""
 import numpy as np
 import pytest
+import scipy.sparse.linalg as sla
 
 import dec
 from dec import primitives as P
-from dec.hodge_decomposition import betti1, harmonic_basis, hodge_decomposition, inner_product
+from dec.hodge_decomposition import (LAPLACIAN_INNER_PRODUCTS, betti1, harmonic_basis, hodge_decomposition,
+                                     inner_product)
 
-from meshes import data_mesh
+from meshes import data_mesh, polygon_torus
 
 R, r = 1.0, 0.5
 
@@ -31,6 +33,117 @@ def cogradient_z(p):
 
 def _rel(a, b):
     return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def _wrel(a, b, W):
+    """|a - b|_W / |b|_W: the relative error in the energy norm of the decomposition."""
+    d = a - b
+    return float(np.sqrt(d @ (W @ d) / (b @ (W @ b))))
+
+
+def test_jittered_polygon_torus_parts_converge():
+    """Triangles, quads and hexagons, vertices jittered along the surface by 0.25 cells: omega = flat of
+    X_H + X_R + grad f. Measured W-norm errors at N = 9, 18, 36 (162, 648, 2592 vertices): harmonic
+    5.8e-2 2.8e-2 1.3e-2, coexact 9.0e-2 4.3e-2 2.1e-2, exact 1.1e-1 5.9e-2 2.8e-2 (slopes 0.95-1.10;
+    0.87-1.3 over five other seeds). The max-norm errors fall too (8.1e-2 -> 3.1e-2, 6.0e-2 -> 2.0e-2,
+    1.1e-1 -> 2.9e-2), less regularly (slopes 0.19-1.22)."""
+    errs, maxerrs = [], []
+    for N in (9, 18, 36):
+        m = polygon_torus(N, jitter=0.25, seed=N)
+        assert set(np.diff(m.face_offsets)) == {3, 4, 6}
+        ops = dec.DEC(m)
+        h, c = ops.flat(harmonic_u), ops.flat(cogradient_z)
+        g = ops.d0 @ (m.vertices[:, 0] * m.vertices[:, 2] + np.sin(m.vertices[:, 1]))
+        res = hodge_decomposition(m, h + c + g, laplacian="pv")
+        W = inner_product(m)
+        errs.append([_wrel(res.harmonic, h, W), _wrel(res.coexact, c, W), _wrel(res.exact, g, W)])
+        maxerrs.append([_rel(res.harmonic, h), _rel(res.coexact, c), _rel(res.exact, g)])
+        rr = res.residuals
+        assert rr["sum"] < 1e-12 and rr["d1_exact"] < 1e-15
+        assert max(rr["d1_harmonic"], rr["codiff_W_harmonic"], rr["codiff_W_coexact"]) < 1e-10
+        assert sum(res.energy.values()) == pytest.approx(1.0, abs=1e-10)       # W-orthogonal: Pythagoras
+    errs, maxerrs = np.array(errs), np.array(maxerrs)
+    slopes = np.log2(errs[:-1] / errs[1:])
+    assert (slopes > 0.8).all(), (errs, slopes)                          # first order in h, every part
+    assert errs[-1].max() < 0.03, errs
+    assert (maxerrs[-1] < maxerrs[0]).all() and maxerrs[-1].max() < 0.05, maxerrs
+
+
+def test_harmonic_part_of_the_rotation_field_is_its_projection():
+    """X = (-y, x, 0) (the issue's X_H) is a Killing field: its flat rho^2 du is co-closed but not closed,
+    so it is NOT harmonic on a torus of revolution. Its harmonic part is the L2 projection onto du,
+    kappa du with kappa = Area / int rho^-2 dA = R sqrt(R^2 - r^2); the rest is coexact, nothing exact."""
+    kappa = R * np.sqrt(R ** 2 - r ** 2)
+    errs = []
+    for N in (9, 18, 36):
+        m = polygon_torus(N, jitter=0.25, seed=N)
+        ops = dec.DEC(m)
+        X = ops.flat(lambda p: np.stack([-p[:, 1], p[:, 0], 0 * p[:, 0]], axis=1))
+        h = kappa * ops.flat(harmonic_u)
+        res = hodge_decomposition(m, X)
+        W = inner_product(m)
+        errs.append([_wrel(res.harmonic, h, W), _wrel(res.coexact, X - h, W),
+                     np.sqrt(res.energy["exact"])])
+    errs = np.array(errs)
+    assert (np.log2(errs[:-1] / errs[1:]) > 0.8).all(), errs              # measured 0.93-1.21
+    assert errs[-1].max() < 0.025, errs
+
+
+def test_pure_gradient_and_pure_cogradient_on_polygon_torus_for_every_laplacian():
+    m = polygon_torus(12, jitter=0.3, seed=1)
+    ops = dec.DEC(m)
+    W = inner_product(m)
+    g = ops.d0 @ np.random.default_rng(3).standard_normal(m.n_vertices)
+    c = sla.spsolve(W.tocsc(), ops.d1.T @ np.random.default_rng(4).standard_normal(m.n_faces))  # W^-1 d1^T b
+    for laplacian in LAPLACIAN_INNER_PRODUCTS:
+        res = hodge_decomposition(m, g, laplacian=laplacian)
+        np.testing.assert_allclose(res.exact, g, atol=1e-9 * np.abs(g).max())
+        assert max(np.abs(res.coexact).max(), np.abs(res.harmonic).max()) < 1e-9 * np.abs(g).max()
+        res = hodge_decomposition(m, c, laplacian=laplacian)
+        np.testing.assert_allclose(res.coexact, c, atol=1e-9 * np.abs(c).max())
+        assert max(np.abs(res.exact).max(), np.abs(res.harmonic).max()) < 1e-9 * np.abs(c).max()
+
+
+def test_laplacian_names_choose_the_inner_product():
+    m = polygon_torus(6, jitter=0.2, seed=2)
+    omega = np.random.default_rng(5).standard_normal(m.n_edges)
+    ref = hodge_decomposition(m, omega, inner="aw11")
+    for laplacian in ("pv", "pv_stable", "aw11"):          # all AW11 with lam = 1 (module docstring)
+        res = hodge_decomposition(m, omega, laplacian=laplacian)
+        assert res.inner == "aw11"
+        np.testing.assert_allclose(res.harmonic, ref.harmonic, atol=1e-12)
+        np.testing.assert_allclose(res.exact, ref.exact, atol=1e-12)
+    # laplacian="aw11": d0^T W d0 is the registry's aw11 stiffness, so alpha solves its Poisson problem
+    L, M = dec.LAPLACIANS["aw11"](m)
+    ops = dec.DEC(m)
+    W = inner_product(m)
+    np.testing.assert_allclose((M @ L).toarray(), (ops.d0.T @ W @ ops.d0).toarray(), atol=1e-12)
+    dual = hodge_decomposition(m, omega, inner="dual")
+    assert dual.inner == "dual" and not np.allclose(dual.exact, ref.exact)
+    for bad, match in (("cotan", "'cotan' is a registry Laplacian without a 1-form inner product.*'pv'"),
+                       ("nope", "'nope' is not a registry Laplacian.*'pv_stable'.*inner='dual'")):
+        with pytest.raises(ValueError, match=match):
+            hodge_decomposition(m, omega, laplacian=bad)
+        with pytest.raises(ValueError, match=match):
+            harmonic_basis(m, laplacian=bad)
+    with pytest.raises(ValueError, match="uses the 'aw11' inner product, not inner='dual'"):
+        hodge_decomposition(m, omega, laplacian="aw11", inner="dual")
+    with pytest.raises(ValueError, match="inner must be one of 'aw11' | 'dual'"):
+        hodge_decomposition(m, omega, inner="cotan")
+
+
+@pytest.mark.parametrize("inner", ["aw11", "dual"])
+def test_which_identities_hold_for_which_inner_product(inner):
+    """Exactly: d1 exact. To solver tolerance: W-coclosedness of coexact and harmonic, d1 harmonic,
+    W-orthogonality. Not zero: PV's delta_1 of the coexact and harmonic parts on an irregular mesh."""
+    m = polygon_torus(12, jitter=0.25, seed=7)
+    ops = dec.DEC(m)
+    omega = ops.flat(harmonic_u) + ops.flat(cogradient_z) + ops.d0 @ m.vertices[:, 2] ** 2
+    rr = hodge_decomposition(m, omega, inner=inner).residuals
+    assert rr["d1_exact"] < 1e-15
+    assert max(rr["codiff_W_coexact"], rr["codiff_W_harmonic"], rr["d1_harmonic"], rr["coexact_potential"]) < 1e-11
+    assert max(rr["cos_exact_coexact"], rr["cos_exact_harmonic"], rr["cos_coexact_harmonic"]) < 1e-10
+    assert min(rr["codiff_pv_coexact"], rr["codiff_pv_harmonic"]) > 1e-4
 
 
 @pytest.mark.parametrize("jitter", [0.0, 0.2])
@@ -71,7 +184,7 @@ def test_parts_are_W_orthogonal_closed_and_coclosed():
     res = hodge_decomposition(m, omega)
     rr = res.residuals
     assert max(rr["cos_exact_coexact"], rr["cos_exact_harmonic"], rr["cos_coexact_harmonic"]) < 1e-8
-    assert rr["d1_harmonic"] < 1e-8 and rr["codiff_W_harmonic"] < 1e-8
+    assert rr["d1_harmonic"] < 1e-8 and rr["codiff_W_harmonic"] < 1e-8 and rr["codiff_W_coexact"] < 1e-8
     assert rr["sum"] < 1e-10
     assert rr["codiff_pv_harmonic"] > 1e-4          # PV's delta_1 is not the W-adjoint: measured, not zero
     ops = dec.DEC(m)

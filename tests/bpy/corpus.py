@@ -1868,6 +1868,14 @@ def b_grid_with_modifier(name, kind='SUBSURF'):
     return build
 
 
+def b_grid_with_vertex_group(name):
+    def build(env):
+        s = b_plain_grid(env)
+        s.ob.vertex_groups.new(name=name)
+        return s
+    return build
+
+
 def b_forced_sharp_nan(env):
     s = b_plain_grid(env)
     real = env.core.sharp
@@ -1908,9 +1916,13 @@ HODGE_CASES = _shared_mesh_cases(HODGE, "decompose a field", {}) + [
          check=c_no_harmonic_no_arrows, operator=HODGE),
     Case("non-finite vector attribute", "noisy grid, point vector attribute 'bad' with inf at vertex 7",
          b_grid_vectors(point=("bad", _inf_at_7)), ERROR,
-         r"Grid: the Hodge decomposition failed, nothing was changed \(attribute 'bad' has a non-finite vector "
-         r"at vertex 7 \(1 such vertex\); the Spreadsheet editor lists it\)",
+         r"Grid: attribute 'bad' has a non-finite vector at vertex 7 \(1 such vertex\); the Spreadsheet "
+         r"editor lists it; nothing was changed",
          props=dict(source="ATTR:bad"), operator=HODGE),
+    Case("output name taken by a vertex group", "noisy grid with a vertex group named 'dec_beta' (Blender "
+         "refuses an attribute of that name)", b_grid_with_vertex_group("dec_beta"), ERROR,
+         r"Grid: the vertex group 'dec_beta' has the name of an output attribute; rename it \(the outputs are "
+         r"dec_exact, .*\); nothing was changed", operator=HODGE),
     Case("'DEC Arrows' is another modifier", "noisy grid with a Subdivision modifier named 'DEC Arrows'",
          b_grid_with_modifier("DEC Arrows"), ERROR,
          r"Grid: the modifier 'DEC Arrows' is not a Geometry Nodes modifier; rename it", operator=HODGE),

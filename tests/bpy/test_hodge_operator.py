@@ -311,3 +311,50 @@ def test_panel_draws_the_button_and_the_arrows_field(bpy, mods, addon):
     icons = bpy.types.UILayout.bl_rna.functions["operator"].parameters["icon"].enum_items.keys()
     assert calls[0][:2] == ("operator", "mesh.dec_hodge_decompose") and calls[0][2] in icons
     assert ("prop", "dec_coexact", "Arrows Attribute") in calls
+
+
+def test_field_menu_numbers_do_not_shift_when_the_outputs_appear(bpy, mods):
+    """Blender stores an enum choice as its number: with position numbers the outputs written by the
+    run shifted the input's number, and the redo panel then showed 'dec_exact' as the Field."""
+    ob = torus(bpy, major_segments=12, minor_segments=6)
+    me = ob.data
+    mods["bm"].write_vector_attribute(me, "flow", 'FACE', np.random.default_rng(0).standard_normal((len(me.polygons), 3)))
+    number = lambda: {i[0]: i[3] for i in mods["hodge"].source_items(None, bpy.context)}   # noqa: E731
+    before = number()
+    assert bpy.ops.mesh.dec_hodge_decompose(source="ATTR:flow", arrows=False) == {'FINISHED'}
+    after = number()
+    assert set(after) - set(before) == {"ATTR:" + n for n in VECTORS}
+    assert after["ATTR:flow"] == before["ATTR:flow"]
+    assert len(set(after.values())) == len(after)                 # unique numbers
+
+
+@pytest.mark.parametrize("kind", ["vertex group", "UV map"])
+def test_output_name_taken_by_a_vertex_group_or_uv_map_is_a_clean_error(bpy, mods, kind):
+    ob = torus(bpy, major_segments=12, minor_segments=6)
+    if kind == "vertex group":
+        ob.vertex_groups.new(name="dec_harmonic")      # Blender refuses an attribute of that name
+    else:
+        ob.data.uv_layers.new(name="dec_beta")         # would have been deleted and replaced
+    before = mods["bm"].mesh_snapshot(ob)
+    with pytest.raises(RuntimeError, match=f"Torus: the {kind} 'dec_(harmonic|beta)' has the name of an output "
+                                           f"attribute; rename it .*nothing was changed"):
+        bpy.ops.mesh.dec_hodge_decompose()
+    assert mods["bm"].snapshot_diff(before, mods["bm"].mesh_snapshot(ob)) == []
+    assert not ob.modifiers and "DEC Arrows" not in bpy.data.node_groups
+
+
+def test_a_failed_arrows_build_changes_nothing_and_leaves_no_half_built_group(bpy, mods, monkeypatch):
+    arrows = mods["arrows"]
+    ob = torus(bpy, major_segments=12, minor_segments=6)
+    before = mods["bm"].mesh_snapshot(ob)
+
+    def broken():
+        raise KeyError("a node socket this Blender does not have")
+    monkeypatch.setattr(arrows, "ensure_material", broken)       # fails half-way through the group
+    with pytest.raises(RuntimeError, match="Torus: .*nothing was changed"):
+        bpy.ops.mesh.dec_hodge_decompose()
+    assert mods["bm"].snapshot_diff(before, mods["bm"].mesh_snapshot(ob)) == []
+    assert not ob.modifiers and len(bpy.data.node_groups) == 0
+    monkeypatch.undo()
+    assert bpy.ops.mesh.dec_hodge_decompose() == {'FINISHED'}     # a complete group is built now
+    assert len(instances(bpy, ob)[0]) > 0
