@@ -39,3 +39,124 @@ class COOBuffer:
         """The CSR matrix of the entries added so far (duplicates summed)."""
         n = self.cursor
         return sp.csr_matrix((self.vals[:n], (self.rows[:n], self.cols[:n])), shape=self.shape)
+
+
+
+def _index_dtype(n):
+    return np.int32 if n < np.iinfo(np.int32).max else np.int64
+
+
+def _ranges(lengths):
+    """(segment id, position within the segment) for consecutive segments of the given lengths."""
+    seg = np.repeat(np.arange(len(lengths)), lengths)
+    start = np.cumsum(lengths) - lengths
+    return seg, np.arange(len(seg)) - start[seg]
+
+
+class TwinStencil:
+    """Sparse rows that combine per-corner values on a face's vertices with those of the twin corner
+    (the same edge seen from the neighbouring face), written straight into CSR arrays without a sort.
+
+    Per-corner values use the flat *corner-vertex layout*, ordered by degree group: face p of group g
+    (degree n) owns the n^2 slots ``group_start[g] + p n^2 + i n + k``; corner c = (f, i) owns the n
+    slots from ``cv_start[c]``, slot k on vertex k of f (so a group's values are one contiguous
+    block: ``vals[group_slice(g)] = blocks.ravel()`` for its (m, n, n) per-face blocks).
+    Side c runs from f's local vertex i to i + 1; its twin t (local index j in face g) runs from g's
+    j to j + 1, the same two vertices reversed, so the twin's slots j and j + 1 land on the own
+    slots i + 1 and i ("shared"), and its other n_g - 2 slots j + 2 .. j + n_g - 1 are the *outer*
+    vertices of c. Rows have no duplicate columns where neighbouring faces meet in one edge only;
+    duplicates elsewhere are harmless (sparse products and mat-vecs sum them). Topology only.
+    """
+
+    def __init__(self, mesh):
+        cf, deg, off = mesh.corner_face, mesh.face_degree, mesh.face_offsets
+        nc = len(cf)
+        idx = _index_dtype(mesh.n_vertices)
+        self.corner_next = mesh.corner_next
+        # corner-vertex layout by group; cv_row_* list the corner rows in layout order
+        self.group_start = np.cumsum([0] + [len(g.faces) * g.n * g.n for g in mesh.groups])
+        self._group_base = {id(g): int(b) for g, b in zip(mesh.groups, self.group_start)}
+        self.cv_start = np.empty(nc, dtype=np.int64)
+        self.cv_vertex = np.empty(self.group_start[-1], dtype=idx)
+        for g, base in zip(mesh.groups, self.group_start):
+            n = g.n
+            self.cv_start[g.corners] = base + (np.arange(len(g.faces)) * (n * n))[:, None] + np.arange(0, n * n, n)
+            self.cv_vertex[self.group_slice(g)] = np.broadcast_to(g.verts[:, None, :], (len(g.faces), n, n)).ravel()
+        self.cv_row_corner = np.concatenate([g.corners.ravel() for g in mesh.groups])
+        self.cv_row_ptr = np.append(self.cv_start[self.cv_row_corner], self.group_start[-1])
+        loc = np.arange(nc) - off[cf]
+        n_c = deg[cf]
+        twin = mesh.corner_twin
+        self.inner = inner = twin >= 0
+        t = np.where(inner, twin, 0)
+        n_t = deg[cf[t]]
+        # the twin's slots j and j + 1; own slots i and i + 1
+        self.twin_slot0 = self.cv_start[t] + loc[t]
+        self.twin_slot1 = self.cv_start[t] + (loc[t] + 1) % n_t
+        self.own_slot = self.cv_start + loc
+        self.own_slot_next = self.cv_start + (loc + 1) % n_c
+        # outer segments: n_t - 2 slots of the twin per inner corner, in corner order
+        outer_len = np.where(inner, n_t - 2, 0)
+        seg, m = _ranges(outer_len)
+        ts = t[seg]
+        kk = (loc[ts] + m + 2) % n_t[seg]
+        self.outer_src = self.cv_start[ts] + kk
+        outer_vertex = mesh.face_vertices[off[cf[ts]] + kk].astype(idx)
+        del ts, kk, m
+        outer_start = np.cumsum(outer_len) - outer_len
+        # face rows: [own n_f slots (corner layout) | outer segments of the face's corners]
+        face_outer = np.bincount(cf, weights=outer_len, minlength=mesh.n_faces).astype(np.int64)
+        self.face_indptr = np.zeros(mesh.n_faces + 1, dtype=np.int64)
+        np.cumsum(deg + face_outer, out=self.face_indptr[1:])
+        self.face_own_pos = self.face_indptr[cf] + loc
+        fs = cf[seg]
+        self.face_outer_pos = self.face_indptr[fs] + deg[fs] + (np.arange(len(seg)) - outer_start[off[fs]])
+        del fs, seg
+        self.face_cols = np.empty(self.face_indptr[-1], dtype=idx)
+        self.face_cols[self.face_own_pos] = mesh.face_vertices
+        self.face_cols[self.face_outer_pos] = outer_vertex
+        # edge rows: one per interior edge, from its first corner c < twin(c): [n_f own | outer]
+        first = np.flatnonzero(inner & (np.arange(nc) < twin))
+        self.edge_row_corner, self.edge_row_edge = first, mesh.corner_edge[first]
+        self.edge_indptr = np.zeros(len(first) + 1, dtype=np.int64)
+        np.cumsum(n_c[first] + outer_len[first], out=self.edge_indptr[1:])
+        r, k = _ranges(n_c[first])
+        self.edge_own_src = self.cv_start[first[r]] + k
+        self.edge_own_pos = self.edge_indptr[r] + k
+        r, k = _ranges(outer_len[first])
+        src = outer_start[first[r]] + k
+        self.edge_outer_src = self.outer_src[src]
+        self.edge_outer_pos = self.edge_indptr[r] + n_c[first[r]] + k
+        self.edge_cols = np.empty(self.edge_indptr[-1], dtype=idx)
+        self.edge_cols[self.edge_own_pos] = self.cv_vertex[self.edge_own_src]
+        self.edge_cols[self.edge_outer_pos] = outer_vertex[src]
+        self._edge_base = self.edge_indptr[:-1] - self.cv_start[first]   # own slot s of row r: base[r] + s
+
+    def group_slice(self, g, sl=slice(None)):
+        """The corner-vertex slots of group g's faces ``sl`` (a contiguous block of len * n^2)."""
+        base = self._group_base[id(g)]
+        start, stop, _ = sl.indices(len(g.faces))
+        return slice(base + start * g.n * g.n, base + stop * g.n * g.n)
+
+    def face_rows(self, own, twin_vals):
+        """F x V rows: row f = own_f + sum_{c in f} (c's twin's values). ``own`` (C,) is in the corner
+        layout (own[off[f] + k] on vertex k of f, already summed over f's corners); ``twin_vals`` is in
+        the corner-vertex layout. Returns (data, indices, indptr) as scipy.sparse.csr_matrix takes them."""
+        own = np.array(own, dtype=np.float64)
+        own += np.where(self.inner, twin_vals[self.twin_slot1], 0.0)            # slot j + 1 -> own i
+        own[self.corner_next] += np.where(self.inner, twin_vals[self.twin_slot0], 0.0)   # j -> i + 1
+        data = np.empty(self.face_indptr[-1])
+        data[self.face_own_pos] = own
+        data[self.face_outer_pos] = twin_vals[self.outer_src]
+        return data, self.face_cols, self.face_indptr
+
+    def edge_rows(self, vals):
+        """Interior-edge rows, ordered as ``edge_row_edge``: row = the first corner's values + its
+        twin's, both in the corner-vertex layout ``vals``. Returns (data, indices, indptr) as scipy.sparse.csr_matrix takes them."""
+        c, base = self.edge_row_corner, self._edge_base
+        data = np.empty(self.edge_indptr[-1])
+        data[self.edge_own_pos] = vals[self.edge_own_src]
+        data[base + self.own_slot[c]] += vals[self.twin_slot1[c]]
+        data[base + self.own_slot_next[c]] += vals[self.twin_slot0[c]]
+        data[self.edge_outer_pos] = vals[self.edge_outer_src]
+        return data, self.edge_cols, self.edge_indptr

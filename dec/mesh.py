@@ -489,13 +489,19 @@ class PolyMesh:
         """hbar, the mean edge length: the length unit of scale-free parameters (e.g. smoothing dt)."""
         return float(self.edge_lengths.mean())
 
+    @cached_property
+    def twin_stencil(self):
+        """Index maps of the rows that join each side to its twin (topology only; dec.assembly.TwinStencil)."""
+        from .assembly import TwinStencil
+        return TwinStencil(self)
+
     def with_vertices(self, vertices):
         """Same topology, new positions (no re-validation of topology; areas are re-checked)."""
         new = PolyMesh.__new__(PolyMesh)
         for k in ("vertex_ids", "n_input_vertices", "face_offsets", "face_vertices", "face_degree",
                   "corner_face", "corner_next", "edges", "corner_edge", "corner_sign",
-                  "edge_face_count", "corner_twin", "groups", "boundary_edges", "boundary_vertices", "vertex_components"):
-            if k in ("boundary_edges", "boundary_vertices", "vertex_components") and k not in self.__dict__:
+                  "edge_face_count", "corner_twin", "groups", "boundary_edges", "boundary_vertices", "vertex_components", "twin_stencil"):
+            if k in ("boundary_edges", "boundary_vertices", "vertex_components", "twin_stencil") and k not in self.__dict__:
                 continue
             setattr(new, k, getattr(self, k))
         v = _as_vertices(vertices)

@@ -18,7 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import forms, hodge, incidence, wedge as _wedge
-from .assembly import COOBuffer, chunks
+from .assembly import chunks
 from .mesh import cyclic_shift
 
 
@@ -148,37 +148,9 @@ class DEC:
         return self._cached("lap2", lambda: (self.d1 @ self.codifferential(2)).tocsr())
 
     def _laplacian0(self):
-        """Delta_0 = -S2 Z with Z = d1 S1 d0 (F x V) assembled per face, without forming S1.
-
-        With C_f = K_f D_f, C_f[j, k] = <E_j, x_{k+1} - x_{k-1}> / (2|f|) (the star of the face-local
-        gradient), consistent orientation gives Z[f] = sum_{sides h of f} r_h - r_twin(h), where
-        r_h = (1/m_e) C_f[i, :] on the vertices of f for side h = (f, i) (spec §3.3, §5).
-        Each face f writes one (n + 1) x n block of -Z: row f gets -sum_h r_h, the face across side i
-        gets +r_h (boundary sides write zeros into row f instead, keeping the blocks rectangular).
-        """
-        m = self.mesh
-        w = 1.0 / m.edge_face_count
-        buf = COOBuffer(sum(len(g.faces) * (g.n + 1) * g.n for g in m.groups), (m.n_faces, m.n_vertices))
-        for g in m.groups:
-            n = g.n
-            e, _ = m.side_geometry(g)
-            for sl in chunks(len(g.faces)):
-                faces, verts = g.faces[sl], g.verts[sl]
-                x = m.vertices[verts]
-                dx = cyclic_shift(x, 1) - cyclic_shift(x, -1)                          # x_{k+1} - x_{k-1}
-                twin = m.corner_twin[g.corners[sl]]
-                inner = twin >= 0
-                blk = np.empty((len(faces), n + 1, n))
-                r = blk[:, 1:, :]                                                      # r_h, h = (f, i)
-                np.matmul(e[sl], dx.transpose(0, 2, 1), out=r)
-                r *= ((0.5 / m.face_areas[faces])[:, None] * w[g.edges[sl]])[:, :, None]   # 1/(2|f| m_e)
-                blk[:, 0, :] = -r.sum(axis=1)
-                r *= inner[:, :, None]
-                rows = np.empty((len(faces), n + 1), dtype=np.int32)
-                rows[:, 0] = faces
-                rows[:, 1:] = np.where(inner, m.corner_face[np.maximum(twin, 0)], faces[:, None])
-                buf.add(rows[:, :, None], verts[:, None, :], blk)
-        return (self.star2 @ buf.tocsr()).tocsr()
+        """Delta_0 = -S2 Z with Z = d1 S1 d0 (F x V), whose rows are written per face, without S1."""
+        return (self.star2 @ sp.csr_matrix(minus_z_rows(self.mesh),
+                                           shape=(self.mesh.n_faces, self.mesh.n_vertices))).tocsr()
 
     def _cached(self, key, build):
         if key not in self._cache:
@@ -191,3 +163,29 @@ def _degree(k, lo, hi):
     if not lo <= k <= hi:
         raise ValueError(f"form degree must be in {lo}..{hi} here, got {k}")
     return k
+
+
+def minus_z_rows(mesh):
+    """-Z = -d1 S1 d0 as CSR arrays (data, indices, indptr), F x V (spec §3.3, §5).
+
+    With C_f = K_f D_f, C_f[i, k] = <E_i, x_{k+1} - x_{k-1}> / (2|f|) (the star of the face-local
+    gradient), consistent orientation gives Z[f] = sum_{sides h of f} r_h - r_twin(h), where
+    r_h = (1/m_e) C_f[i, :] on the vertices of f for side h = (f, i). So row f of -Z is
+    -sum_h r_h on f's vertices plus r_t of every twin side t on the neighbour's vertices
+    (TwinStencil.face_rows; boundary sides have no twin).
+    """
+    st = mesh.twin_stencil
+    w = 1.0 / mesh.edge_face_count
+    own = np.empty(mesh.n_corners)
+    r_all = np.empty(st.group_start[-1])
+    for g in mesh.groups:
+        n = g.n
+        e, _ = mesh.side_geometry(g)
+        for sl in chunks(len(g.faces)):
+            x = mesh.vertices[g.verts[sl]]
+            dx = cyclic_shift(x, 1) - cyclic_shift(x, -1)                           # x_{k+1} - x_{k-1}
+            r = np.matmul(e[sl], dx.transpose(0, 2, 1))                              # (k, sides i, verts)
+            r *= ((0.5 / mesh.face_areas[g.faces[sl]])[:, None] * w[g.edges[sl]])[:, :, None]
+            own[g.corners[sl]] = -r.sum(axis=1)
+            r_all[st.group_slice(g, sl)] = r.ravel()
+    return st.face_rows(own, r_all)

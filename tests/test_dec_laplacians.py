@@ -278,3 +278,42 @@ def test_new_entries_smooth_through_the_flow():
     for name in NEW:
         out = dec.mean_curvature_flow(noisy, None, dt=0.5, laplacian=name)
         assert np.isfinite(out).all() and dec.roughness(noisy, out) < 0.65 * r0, name
+
+
+def _reference_jump_matrix(m):
+    """W^1/2 J assembled the plain way: COO entries per face side, duplicates summed by scipy."""
+    from dec.laplacians.polygon import face_gradients
+    t = m.edge_vectors / m.edge_lengths[:, None]
+    nsum = m.sum_over(m.corner_edge, m.face_normals[m.corner_face], m.n_edges)
+    nu = np.cross(t, nsum)
+    nu /= np.linalg.norm(nu, axis=1)[:, None]
+    area_sum = np.bincount(m.corner_edge, weights=m.face_areas[m.corner_face], minlength=m.n_edges)
+    sw = np.sqrt(0.5 * area_sum * (m.edge_face_count == 2))
+    rows, cols, vals = [], [], []
+    for g in m.groups:
+        G = face_gradients(m, g)
+        twin = m.corner_twin[g.corners]
+        sign = np.where(twin < 0, 0.0, np.where(g.corners < twin, 1.0, -1.0))
+        coef = np.matmul(nu[g.edges], G) * (sign * sw[g.edges])[:, :, None]
+        rows.append(np.broadcast_to(g.edges[:, :, None], coef.shape).ravel())
+        cols.append(np.broadcast_to(g.verts[:, None, :], coef.shape).ravel())
+        vals.append(coef.ravel())
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(m.n_edges, m.n_vertices))
+
+
+@pytest.mark.parametrize("mesh", ["catmark_nonquads", "catmark_toroidal_tet", "hexaSphere", "dodecahedron_poly",
+                                  "L-plane", "bilinear_nonplanar"])
+def test_pv_stable_product_assembly_equals_the_sum_of_its_terms(mesh):
+    """The stacked product P Q (TwinStencil rows written straight into CSR) equals
+    Delta_0 + M0^-1 (lam_hg S_hg + lam_jump J^T W J) with J assembled the plain way, to round-off,
+    on meshes with mixed degrees, boundaries, non-planar faces and degree-10 faces."""
+    from dec.laplacians.pv_stable import hourglass_stiffness
+    m = data_mesh(mesh)
+    J = _reference_jump_matrix(m)
+    expected = (dec.DEC(m).laplacian(0)
+                + sp.diags(1.0 / m.vertex_areas) @ (0.7 * hourglass_stiffness(m) + 0.3 * (J.T @ J)))
+    L, _ = dec.LAPLACIANS["pv_stable"](m, lam_hg=0.7, lam_jump=0.3)
+    assert abs(L - expected).max() <= 1e-12 * abs(expected).max()
+    L0, _ = dec.LAPLACIANS["pv_stable"](m, lam_hg=0.7, lam_jump=0.0)
+    assert abs(L0 - (expected - sp.diags(0.3 / m.vertex_areas) @ (J.T @ J))).max() <= 1e-12 * abs(expected).max()
