@@ -46,11 +46,17 @@ def _index_dtype(n):
     return np.int32 if n < np.iinfo(np.int32).max else np.int64
 
 
-def _ranges(lengths):
-    """(segment id, position within the segment) for consecutive segments of the given lengths."""
-    seg = np.repeat(np.arange(len(lengths)), lengths)
-    start = np.cumsum(lengths) - lengths
-    return seg, np.arange(len(seg)) - start[seg]
+def _by_offset(lengths):
+    """For consecutive segments of the given lengths: yields (m, the segments longer than m), m = 0, 1, ..
+    (a loop over the longest segment's length, each step vectorised over the segments; cheaper than
+    materialising segment ids for the short segments of mesh stencils)."""
+    lengths = np.asarray(lengths)
+    sel = np.flatnonzero(lengths > 0)
+    m = 0
+    while sel.size:
+        yield m, sel
+        m += 1
+        sel = sel[lengths[sel] > m]
 
 
 class TwinStencil:
@@ -97,21 +103,26 @@ class TwinStencil:
         self.own_slot_next = self.cv_start + (loc + 1) % n_c
         # outer segments: n_t - 2 slots of the twin per inner corner, in corner order
         outer_len = np.where(inner, n_t - 2, 0)
-        seg, m = _ranges(outer_len)
-        ts = t[seg]
-        kk = (loc[ts] + m + 2) % n_t[seg]
-        self.outer_src = self.cv_start[ts] + kk
-        outer_vertex = mesh.face_vertices[off[cf[ts]] + kk].astype(idx)
-        del ts, kk, m
         outer_start = np.cumsum(outer_len) - outer_len
+        n_outer = int(outer_len.sum())
+        self.outer_src = np.empty(n_outer, dtype=np.int64)
+        outer_vertex = np.empty(n_outer, dtype=idx)
         # face rows: [own n_f slots (corner layout) | outer segments of the face's corners]
         face_outer = np.bincount(cf, weights=outer_len, minlength=mesh.n_faces).astype(np.int64)
         self.face_indptr = np.zeros(mesh.n_faces + 1, dtype=np.int64)
         np.cumsum(deg + face_outer, out=self.face_indptr[1:])
         self.face_own_pos = self.face_indptr[cf] + loc
-        fs = cf[seg]
-        self.face_outer_pos = self.face_indptr[fs] + deg[fs] + (np.arange(len(seg)) - outer_start[off[fs]])
-        del fs, seg
+        self.face_outer_pos = np.empty(n_outer, dtype=np.int64)
+        # the outer segment of corner c starts after f's own slots and the segments of f's earlier corners
+        seg_base = self.face_indptr[cf] + n_c + outer_start - outer_start[off[cf]]
+        for m, sel in _by_offset(outer_len):
+            ts = t[sel]
+            kk = loc[ts] + m + 2
+            kk -= np.where(kk >= n_t[sel], n_t[sel], 0)                          # (j + m + 2) mod n_t
+            o = outer_start[sel] + m
+            self.outer_src[o] = self.cv_start[ts] + kk
+            outer_vertex[o] = mesh.face_vertices[off[cf[ts]] + kk]
+            self.face_outer_pos[o] = seg_base[sel] + m
         self.face_cols = np.empty(self.face_indptr[-1], dtype=idx)
         self.face_cols[self.face_own_pos] = mesh.face_vertices
         self.face_cols[self.face_outer_pos] = outer_vertex
@@ -119,18 +130,34 @@ class TwinStencil:
         first = np.flatnonzero(inner & (np.arange(nc) < twin))
         self.edge_row_corner, self.edge_row_edge = first, mesh.corner_edge[first]
         self.edge_indptr = np.zeros(len(first) + 1, dtype=np.int64)
-        np.cumsum(n_c[first] + outer_len[first], out=self.edge_indptr[1:])
-        r, k = _ranges(n_c[first])
-        self.edge_own_src = self.cv_start[first[r]] + k
-        self.edge_own_pos = self.edge_indptr[r] + k
-        r, k = _ranges(outer_len[first])
-        src = outer_start[first[r]] + k
+        nf_first, no_first = n_c[first], outer_len[first]
+        np.cumsum(nf_first + no_first, out=self.edge_indptr[1:])
+        n_own = int(nf_first.sum())
+        self.edge_own_src = np.empty(n_own, dtype=np.int64)
+        self.edge_own_pos = np.empty(n_own, dtype=np.int64)
+        own_start = np.cumsum(nf_first) - nf_first
+        for k, sel in _by_offset(nf_first):
+            self.edge_own_src[own_start[sel] + k] = self.cv_start[first[sel]] + k
+            self.edge_own_pos[own_start[sel] + k] = self.edge_indptr[sel] + k
+        n_eo = int(no_first.sum())
+        src = np.empty(n_eo, dtype=np.int64)
+        self.edge_outer_pos = np.empty(n_eo, dtype=np.int64)
+        eo_start = np.cumsum(no_first) - no_first
+        for k, sel in _by_offset(no_first):
+            src[eo_start[sel] + k] = outer_start[first[sel]] + k
+            self.edge_outer_pos[eo_start[sel] + k] = self.edge_indptr[sel] + nf_first[sel] + k
         self.edge_outer_src = self.outer_src[src]
-        self.edge_outer_pos = self.edge_indptr[r] + n_c[first[r]] + k
         self.edge_cols = np.empty(self.edge_indptr[-1], dtype=idx)
         self.edge_cols[self.edge_own_pos] = self.cv_vertex[self.edge_own_src]
         self.edge_cols[self.edge_outer_pos] = outer_vertex[src]
         self._edge_base = self.edge_indptr[:-1] - self.cv_start[first]   # own slot s of row r: base[r] + s
+        self.cache = {}                                  # patterns built on top of this one, by their users
+        # every stored index is below the largest layout size: keep them as int32 where that fits
+        # (half the memory, and memory traffic is what these arrays cost)
+        pos = _index_dtype(max(self.group_start[-1], self.face_indptr[-1], self.edge_indptr[-1], nc + 1))
+        for name, value in list(vars(self).items()):
+            if isinstance(value, np.ndarray) and value.dtype == np.int64 and name != "corner_next":
+                setattr(self, name, value.astype(pos))
 
     def group_slice(self, g, sl=slice(None)):
         """The corner-vertex slots of group g's faces ``sl`` (a contiguous block of len * n^2)."""
@@ -138,23 +165,25 @@ class TwinStencil:
         start, stop, _ = sl.indices(len(g.faces))
         return slice(base + start * g.n * g.n, base + stop * g.n * g.n)
 
-    def face_rows(self, own, twin_vals):
+    def face_rows(self, own, twin_vals, out=None):
         """F x V rows: row f = own_f + sum_{c in f} (c's twin's values). ``own`` (C,) is in the corner
         layout (own[off[f] + k] on vertex k of f, already summed over f's corners); ``twin_vals`` is in
-        the corner-vertex layout. Returns (data, indices, indptr) as scipy.sparse.csr_matrix takes them."""
+        the corner-vertex layout. Returns (data, indices, indptr) as scipy.sparse.csr_matrix takes them;
+        ``out``: the array to write the data into."""
         own = np.array(own, dtype=np.float64)
         own += np.where(self.inner, twin_vals[self.twin_slot1], 0.0)            # slot j + 1 -> own i
         own[self.corner_next] += np.where(self.inner, twin_vals[self.twin_slot0], 0.0)   # j -> i + 1
-        data = np.empty(self.face_indptr[-1])
+        data = np.empty(self.face_indptr[-1]) if out is None else out
         data[self.face_own_pos] = own
         data[self.face_outer_pos] = twin_vals[self.outer_src]
         return data, self.face_cols, self.face_indptr
 
-    def edge_rows(self, vals):
+    def edge_rows(self, vals, out=None):
         """Interior-edge rows, ordered as ``edge_row_edge``: row = the first corner's values + its
-        twin's, both in the corner-vertex layout ``vals``. Returns (data, indices, indptr) as scipy.sparse.csr_matrix takes them."""
+        twin's, both in the corner-vertex layout ``vals``. Returns (data, indices, indptr) as
+        scipy.sparse.csr_matrix takes them; ``out``: the array to write the data into."""
         c, base = self.edge_row_corner, self._edge_base
-        data = np.empty(self.edge_indptr[-1])
+        data = np.empty(self.edge_indptr[-1]) if out is None else out
         data[self.edge_own_pos] = vals[self.edge_own_src]
         data[base + self.own_slot[c]] += vals[self.twin_slot1[c]]
         data[base + self.own_slot_next[c]] += vals[self.twin_slot0[c]]

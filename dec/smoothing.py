@@ -152,12 +152,14 @@ def _step(L, M, v, tau, fi, bi, symmetric, accuracy):
     L = sp.csr_matrix(L)
     mass = M.diagonal()
     K = sp.diags(mass) @ L if symmetric else L               # stiffness S = M L, or L itself
-    if bi.size:
-        K_ff, K_fb = K[fi][:, fi], K[fi][:, bi]
-    else:                                                    # nothing fixed: no slicing copies
-        K_ff, K_fb = K, None
     diag = mass[fi] if symmetric else np.ones(len(fi))
-    A = (sp.diags(diag) + tau * K_ff).tocsr()
+    if bi.size:
+        K_f = K[fi]
+        A, K_fb = K_f[:, fi], K_f[:, bi]
+        A.data *= tau
+    else:                                                    # nothing fixed: no slicing copies
+        A, K_fb = K * tau, None
+    A = _add_to_diagonal(A.tocsr(), diag)                    # diag + tau K_ff
     rhs = diag[:, None] * v[fi]
     if K_fb is not None:
         rhs = rhs - tau * (K_fb @ v[bi])
@@ -166,6 +168,16 @@ def _step(L, M, v, tau, fi, bi, symmetric, accuracy):
     atol = accuracy * np.sqrt(np.sum(diag ** 2))
     new[fi] = solve(A, rhs, spd=symmetric, rtol=0.0, atol=atol, x0=v[fi])
     return new
+
+
+def _add_to_diagonal(A, d):
+    """A + diag(d) for a CSR A, in place when every diagonal entry is stored exactly once."""
+    rows = np.repeat(np.arange(A.shape[0], dtype=A.indices.dtype), np.diff(A.indptr))
+    on_diag = np.flatnonzero(A.indices == rows)
+    if len(on_diag) == A.shape[0] and np.array_equal(rows[on_diag], np.arange(A.shape[0])):
+        A.data[on_diag] += d
+        return A
+    return (A + sp.diags(d)).tocsr()
 
 
 def _as_mesh(vertices, faces):

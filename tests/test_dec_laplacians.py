@@ -308,11 +308,18 @@ def test_pv_stable_product_assembly_equals_the_sum_of_its_terms(mesh):
     """The stacked product P Q (TwinStencil rows written straight into CSR) equals
     Delta_0 + M0^-1 (lam_hg S_hg + lam_jump J^T W J) with J assembled the plain way, to round-off,
     on meshes with mixed degrees, boundaries, non-planar faces and degree-10 faces."""
-    from dec.laplacians.pv_stable import hourglass_stiffness
+    from dec.laplacians.base import assemble_vertex_blocks, coboundary
+    from dec.laplacians.polygon import kernel_projector, projected_side_vectors
     m = data_mesh(mesh)
     J = _reference_jump_matrix(m)
-    expected = (dec.DEC(m).laplacian(0)
-                + sp.diags(1.0 / m.vertex_areas) @ (0.7 * hourglass_stiffness(m) + 0.3 * (J.T @ J)))
+
+    def hourglass(g, sl):          # D^T (I - Ebar Ebar^+) D with the n x n projector formed explicitly
+        D = coboundary(g.n)
+        P = kernel_projector(projected_side_vectors(m, g, sl), m.face_normals[g.faces[sl]])
+        return D.T[None] @ P @ D[None]
+
+    S_hg = assemble_vertex_blocks(m, hourglass)
+    expected = dec.DEC(m).laplacian(0) + sp.diags(1.0 / m.vertex_areas) @ (0.7 * S_hg + 0.3 * (J.T @ J))
     L, _ = dec.LAPLACIANS["pv_stable"](m, lam_hg=0.7, lam_jump=0.3)
     assert abs(L - expected).max() <= 1e-12 * abs(expected).max()
     L0, _ = dec.LAPLACIANS["pv_stable"](m, lam_hg=0.7, lam_jump=0.0)

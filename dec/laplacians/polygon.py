@@ -30,6 +30,22 @@ def kernel_projector(ebar, normals):
     return np.eye(n)[None] - proj
 
 
+def side_range_basis(ebar, normals):
+    """An orthonormal basis (q1, q2) of the column space of Ebar_f (the side values of linear
+    functions), (m, n, 2): Gram–Schmidt on the in-plane coordinates of the sides, so that
+    C_f C_f^T = I - q1 q1^T - q2 q2^T (kernel_projector without forming n x n products)."""
+    u = ebar[:, 0, :] / np.linalg.norm(ebar[:, 0, :], axis=1, keepdims=True)
+    w = np.cross(normals, u)
+    q = np.empty(ebar.shape[:2] + (2,))
+    a = np.einsum("fid,fd->fi", ebar, u)
+    b = np.einsum("fid,fd->fi", ebar, w)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b -= np.einsum("fi,fi->f", a, b)[:, None] * a
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    q[:, :, 0], q[:, :, 1] = a, b
+    return q
+
+
 def cross_matrix(n):
     """[n]_x for a stack of vectors (m, 3) -> (m, 3, 3)."""
     z = np.zeros(len(n))

@@ -31,14 +31,18 @@ import scipy.sparse as sp
 from ..operators import minus_z_rows
 from ..assembly import chunks
 from .base import assemble_vertex_blocks, coboundary, lumped_mass, register
-from .polygon import face_gradients, kernel_projector, projected_side_vectors
+from .polygon import face_gradients, projected_side_vectors, side_range_basis
 
 
 def _hourglass_blocks(mesh, g, sl):
-    """D_f^T C_f C_f^T D_f for a chunk of faces of group g, (k, n, n)."""
+    """D_f^T C_f C_f^T D_f = D^T D - (D^T q)(D^T q)^T for a chunk of faces of group g, (k, n, n), with
+    q an orthonormal basis of the side values of linear functions (side_range_basis)."""
     D = coboundary(g.n)
-    P = kernel_projector(projected_side_vectors(mesh, g, sl), mesh.face_normals[g.faces[sl]])
-    return np.matmul(np.matmul(D.T[None], P), D[None])
+    q = side_range_basis(projected_side_vectors(mesh, g, sl), mesh.face_normals[g.faces[sl]])
+    dq = np.roll(q, 1, axis=1) - q                                   # (D^T q)_k = q_{k-1} - q_k
+    out = np.matmul(dq, dq.transpose(0, 2, 1))
+    np.subtract((D.T @ D)[None], out, out=out)
+    return out
 
 
 def hourglass_stiffness(mesh):
@@ -78,34 +82,74 @@ def gradient_jump_stiffness(mesh):
     return (J.T.tocsr() @ J).tocsr()
 
 
+class _StackedPattern:
+    """The topology-only part of L = P Q: Q's CSR pattern [face rows | interior-edge rows | corner
+    rows] and P's CSR pattern (column k of P belongs to row k of Q), with what it takes to fill P's
+    data in row order from the vertex areas and Q's edge rows. Cached on the mesh's TwinStencil."""
+
+    def __init__(self, mesh, with_jump):
+        st = mesh.twin_stencil
+        fv, off = mesh.face_vertices, mesh.face_offsets
+        e_ptr = st.edge_indptr if with_jump else np.zeros(1, dtype=np.int64)
+        e_cols = st.edge_cols if with_jump else np.zeros(0, dtype=st.edge_cols.dtype)
+        nf_nnz, ne_nnz = st.face_indptr[-1], e_ptr[-1]
+        self.n_rows = mesh.n_faces + len(e_ptr) - 1 + mesh.n_corners
+        self.face_part = slice(0, nf_nnz)
+        self.edge_part = slice(nf_nnz, nf_nnz + ne_nnz)
+        self.corner_part = slice(nf_nnz + ne_nnz, nf_nnz + ne_nnz + st.group_start[-1])
+        self.q_indptr = np.concatenate([st.face_indptr, nf_nnz + e_ptr[1:], nf_nnz + ne_nnz + st.cv_row_ptr[1:]])
+        if self.q_indptr[-1] >= np.iinfo(np.int32).max:
+            self.q_indptr = self.q_indptr.astype(np.int64)
+        self.q_indices = np.concatenate([st.face_cols, e_cols, st.cv_vertex])
+        # P by columns: S2 on faces (f's vertices), M0^-1 J^T on edges (the edge row's columns),
+        # M0^-1 on corners (the corner's vertex, corners in layout order)
+        self.corner_vertex = fv[st.cv_row_corner].astype(e_cols.dtype)
+        p_ptr = np.concatenate([off, off[-1] + e_ptr[1:], off[-1] + ne_nnz + np.arange(1, mesh.n_corners + 1)])
+        p_ptr = p_ptr.astype(e_cols.dtype) if p_ptr[-1] < np.iinfo(np.int32).max else p_ptr
+        p_rows = np.concatenate([fv.astype(e_cols.dtype), e_cols, self.corner_vertex])
+        order = sp.csc_matrix((np.arange(len(p_rows), dtype=e_cols.dtype), p_rows, p_ptr),
+                              shape=(mesh.n_vertices, self.n_rows)).tocsr()
+        self.p_indptr, self.p_indices = order.indptr, order.indices
+        src = order.data                                             # CSR entry -> column-order entry
+        # CSR data = (1/A_v per row) / code: code = n_f on face entries, 1 elsewhere; edge entries are
+        # then multiplied by their Q value (the entries of sqrt(lam W) J)
+        self.p_row_counts = np.diff(order.indptr)
+        code = np.ones(len(src), dtype=np.int16 if mesh.face_degree.max() < 2 ** 15 else np.int32)
+        face = src < off[-1]
+        code[face] = mesh.face_degree[mesh.corner_face[src[face]]]
+        self.p_code = code
+        edge = np.flatnonzero((src >= off[-1]) & (src < off[-1] + ne_nnz))
+        idx = e_cols.dtype
+        self.p_edge_pos, self.p_edge_src = edge.astype(idx), (src[edge] - off[-1]).astype(idx)
+
+
+def _stacked_pattern(mesh, with_jump):
+    cache = mesh.twin_stencil.cache
+    key = ("pv_stable", bool(with_jump))
+    if key not in cache:
+        cache[key] = _StackedPattern(mesh, with_jump)
+    return cache[key]
+
+
 @register("pv_stable", symmetric=False, params={"lam_hg": 1.0, "lam_jump": 0.5}, label="PV stabilised",
           description="PV plus hourglass and gradient-jump penalties: keeps linear precision, no "
                       "spurious kernel; smooths quad noise (the default)")
 def pv_stable_laplacian(mesh, lam_hg=1.0, lam_jump=0.5):
     """(Delta_0^PV + M0^-1 (lam_hg S_hg + lam_jump S_jump), M0) (spec §8.2), as the product P Q above."""
     st = mesh.twin_stencil
-    nv, nf, nc = mesh.n_vertices, mesh.n_faces, mesh.n_corners
+    pat = _stacked_pattern(mesh, lam_jump != 0)
     inv_area = 1.0 / mesh.vertex_areas
-    fv = mesh.face_vertices
-    z_data, z_cols, z_ptr = minus_z_rows(mesh)
-    j_data, j_cols, j_ptr = st.edge_rows(np.sqrt(lam_jump) * _jump_corner_values(mesh)) if lam_jump else \
-        (np.zeros(0), np.zeros(0, dtype=st.edge_cols.dtype), np.zeros(1, dtype=np.int64))
-    b_data = np.empty(st.group_start[-1])
+    q = np.empty(len(pat.q_indices))
+    minus_z_rows(mesh, out=q[pat.face_part])
+    if lam_jump:
+        st.edge_rows(np.sqrt(lam_jump) * _jump_corner_values(mesh), out=q[pat.edge_part])
+    b = q[pat.corner_part]
     for g in mesh.groups:
         for sl in chunks(len(g.faces)):
-            blk = lam_hg * _hourglass_blocks(mesh, g, sl)                 # row i = corner (f, i)
-            b_data[st.group_slice(g, sl)] = blk.ravel()
-    n_rows = nf + (len(j_ptr) - 1) + nc
-    Q = sp.csr_matrix((np.concatenate([z_data, j_data, b_data]),
-                       np.concatenate([z_cols, j_cols, st.cv_vertex]),
-                       np.concatenate([z_ptr, z_ptr[-1] + j_ptr[1:], z_ptr[-1] + j_ptr[-1] + st.cv_row_ptr[1:]])),
-                      shape=(n_rows, nv))
-    # P by columns (= the rows of Q): S2 on faces, M0^-1 J^T on edges, M0^-1 on corners
-    off = mesh.face_offsets
-    s2 = inv_area[fv] / mesh.face_degree[mesh.corner_face]
-    corner_vertex = fv[st.cv_row_corner]                                  # corner rows in layout order
-    P = sp.csc_matrix((np.concatenate([s2, j_data * inv_area[j_cols], inv_area[corner_vertex]]),
-                       np.concatenate([fv, j_cols, corner_vertex]).astype(z_cols.dtype),
-                       np.concatenate([off, off[-1] + j_ptr[1:], off[-1] + j_ptr[-1] + np.arange(1, nc + 1)])),
-                      shape=(nv, n_rows))
-    return P.tocsr() @ Q, lumped_mass(mesh)
+            b[st.group_slice(g, sl)] = (lam_hg * _hourglass_blocks(mesh, g, sl)).ravel()   # row i = corner (f, i)
+    p = np.repeat(inv_area, pat.p_row_counts)
+    p /= pat.p_code
+    p[pat.p_edge_pos] *= q[pat.edge_part][pat.p_edge_src]
+    Q = sp.csr_matrix((q, pat.q_indices, pat.q_indptr), shape=(pat.n_rows, mesh.n_vertices))
+    P = sp.csr_matrix((p, pat.p_indices, pat.p_indptr), shape=(mesh.n_vertices, pat.n_rows))
+    return P @ Q, lumped_mass(mesh)
