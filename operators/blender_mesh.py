@@ -469,3 +469,25 @@ def new_point_mesh(name, positions):
     me.vertices.add(len(positions))
     write_positions(me, positions)
     return me
+
+
+def new_polygon_mesh(name, positions, face_offsets, corner_verts):
+    """A new mesh data-block from flat arrays: ``positions`` (n, 3), faces as CSR (``face_offsets``
+    with nF or nF + 1 entries, ``corner_verts``); edges are derived by Blender. Blender may add a
+    suffix to ``name``."""
+    import bpy      # late: the rest of this module works on data-blocks it is handed
+
+    positions = np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3)
+    offsets = np.asarray(face_offsets, dtype=np.int32)
+    corners = np.ascontiguousarray(corner_verts, dtype=np.int32)
+    starts = offsets[:-1] if len(offsets) and offsets[-1] == len(corners) and len(offsets) > 1 else offsets
+    me = bpy.data.meshes.new(name)
+    me.vertices.add(len(positions))
+    me.loops.add(len(corners))
+    me.polygons.add(len(starts))
+    me.loops.foreach_set("vertex_index", corners)           # topology first: update() needs it valid
+    me.polygons.foreach_set("loop_start", np.ascontiguousarray(starts))
+    me.attributes["position"].data.foreach_set("vector", positions.ravel())
+    me.update(calc_edges=True)
+    me.validate(clean_customdata=False)
+    return me

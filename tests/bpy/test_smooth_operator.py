@@ -592,3 +592,16 @@ def test_edit_mode_on_a_shape_key_smooths_that_key(bpy, bm, core):
     bpy.ops.object.mode_set(mode='OBJECT')
     np.testing.assert_allclose(bm.read_shape_key(keys["Bump"]), expected, rtol=0, atol=1e-6)
     assert np.array_equal(bm.read_shape_key(keys["Basis"]), basis)
+
+
+def test_new_polygon_mesh_round_trips_mixed_degrees(bpy, bm, core):
+    """bm.new_polygon_mesh builds a mesh from CSR arrays (triangles, quads, an 8-gon) that reads back
+    identically; Blender derives the same edges as the core."""
+    src = importlib.import_module(core.__name__ + ".io").read_obj(DATA / "catmark_nonquads.obj")
+    me = bm.new_polygon_mesh("csr", src.vertices, src.face_offsets, src.face_vertices)
+    offsets, corners = bm.read_faces(me)
+    assert np.array_equal(corners, src.face_vertices)
+    assert np.array_equal(np.append(offsets, len(corners)), src.face_offsets)
+    assert np.array_equal(bm.read_positions(me), src.vertices.astype(np.float32))
+    assert len(me.edges) == src.n_edges
+    assert not me.validate()                         # nothing to fix
