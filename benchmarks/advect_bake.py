@@ -45,10 +45,11 @@ torus_Y = importlib.import_module(_addon.__name__ + ".dec.validation").torus_Y
 SCHEMES = ("euler", "rk4", "crank_nicolson")
 MAJOR, MINOR = 256, 200                       # 51,200 vertices (256 is the primitive's maximum)
 #: (label, target kind, scheme, frames, steps per frame, dt); the CFL step is 0.00628 here (dt = 0.96 CFL steps)
-CASES = (("colour", "COLOR", "RK4", 48, 4, 0.006),
-         ("colour", "COLOR", "EULER", 48, 4, 0.006),
-         ("colour", "COLOR", "CRANK_NICOLSON", 12, 4, 0.006),
-         ("vector field (points)", "VECTOR", "RK4", 24, 4, 0.006))
+CASES = (("colour, Damping 1 (default)", "COLOR", "RK4", 48, 4, 0.006, None),
+         ("colour, Damping 0 (the paper's operator)", "COLOR", "RK4", 48, 4, 0.006, 0.0),
+         ("colour, Damping 1", "COLOR", "EULER", 48, 4, 0.006, None),
+         ("colour, Damping 1", "COLOR", "CRANK_NICOLSON", 12, 4, 0.006, None),
+         ("vector field (points; not damped)", "VECTOR", "RK4", 24, 4, 0.006, None))
 
 
 def rotation(p):
@@ -104,22 +105,22 @@ def scene_torus(kind):
     return ob, "VECTOR:Y0"
 
 
-def bake_case(label, kind, scheme, n_frames, spf, dt, out_dir):
+def bake_case(label, kind, scheme, n_frames, spf, dt, damping, out_dir):
     ob, target = scene_torus(kind)
-    settings = adv.BakeSettings(target=target, scheme=scheme, frame_start=1, frame_end=n_frames,
+    settings = adv.BakeSettings(target=target, scheme=scheme, damping=damping, frame_start=1, frame_end=n_frames,
                                 steps_per_frame=spf, dt=dt, arrows=False)
     t0 = time.perf_counter()
     job = adv.AdvectionBake(ob, settings, bpy.context.scene)
     setup = time.perf_counter() - t0
-    step, stepping = job._step, [0.0]
+    advance, stepping = job.advector.advance, [0.0]
 
-    def timed_step(b):
+    def timed_advance(b, steps=1):
         t = time.perf_counter()
-        r = step(b)
+        r = advance(b, steps)
         stepping[0] += time.perf_counter() - t
         return r
 
-    job._step = timed_step
+    job.advector.advance = timed_advance
     t1 = time.perf_counter()
     while not job.done:
         job.bake_frame()
@@ -150,14 +151,16 @@ def bake_case(label, kind, scheme, n_frames, spf, dt, out_dir):
 #: of the eigenvalues of -DEC(m).lie_matrix(X, 0) (numpy eigvals; scipy eigs "LR" at 64 x 32) on
 #: P.uv_sphere(32, 16) with X = rotation about x and on P.uv_sphere(64, 32) with X = the coexact part
 #: of a random smooth field (seeds 3 and 5); tests/bpy/test_advect_operator.py checks the blow-up.
-NOTE = ("At this step size all three schemes land on the same error: it is the mesh's (spatial) error, "
-        "not the time scheme's; what differs is the norm drift (forward Euler gains 5 % per period even "
-        'sub-stepped, RK4 and Crank–Nicolson 0.05 %). On the jittered torus the discrete L_X is no longer'
-        ' skew (max Re λ > 0): its growing modes are amplified by every scheme alike, the error does not '
-        'decrease under refinement there (0.45 at N = 12, 2.9 at N = 24 for jitter 0.2), and irregular '
-        "vertices make it much worse (a UV sphere's pole fans: rate 9.3 for a rotation about X at 32 × "
-        '16, ~170–200 for the divergence-free part of a random field at 64 × 32). mesh.dec_advect warns '
-        'when the L2 norm grows by more than 10 % and refuses a bake that blows up.')
+NOTE = ("0-forms run with the default damping (hyperviscosity 1, docs/advection.md), 1-forms undamped. "
+        "At this step size all three schemes land on the same error: it is the mesh's (spatial) error, "
+        "not the time scheme's; what differs is the norm drift (forward Euler gains 4 % per period even "
+        "sub-stepped, RK4 and Crank–Nicolson lose 1 % to the damping). The last column is the growth rate "
+        "of the undamped discrete L_X: on the jittered torus it is no longer skew (max Re λ > 0), and "
+        "without damping its growing modes are amplified by every scheme alike (period error 2.9 at jitter "
+        "0.2, against 0.37 damped); irregular vertices make it much worse (a UV sphere's pole fans: rate "
+        "9.3 for a rotation about X at 32 × 16, ~170–200 for the divergence-free part of a random field "
+        "at 64 × 32), which the damping removes for 0-forms. mesh.dec_advect warns when the L2 norm grows "
+        "by more than 10 % and refuses a bake that blows up.")
 
 
 def main():
@@ -201,7 +204,9 @@ def main():
         f"{b0['spf']} steps of dt = {b0['dt']:g} per frame (CFL step {b0['cfl']:.3g}). Times: setup = read, "
         "validate, assemble L_X (and factorise for Crank–Nicolson); steps = the scheme's time steps; "
         "store = each frame's values (for vector fields: ♯ per frame) written as a shape key; finish = "
-        "keyframes, playback modifier, material. frames/s counts everything; playback = one "
+        "keyframes, playback modifier, material. Colours are damped by default (hyperviscosity 1, "
+        "docs/advection.md): each (sub-)step then adds a pair of complex sparse solves, which is most "
+        "of the step time. frames/s counts everything; playback = one "
         "`frame_set` + depsgraph evaluation of the advected mesh.",
         "",
         "| field | scheme | frames | sub-steps | setup | steps | store | finish | total | **frames/s** | "

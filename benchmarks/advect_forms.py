@@ -75,7 +75,7 @@ def period_table():
                     warnings.simplefilter("ignore", AdvectionWarning)
                     try:
                         st = advect(m, rotation, b0, 0, dt=2 * np.pi / 200, steps=200, scheme=scheme, form=form,
-                                    record_every=200)
+                                    record_every=200, hyperviscosity=0)
                         b, sub = st[-1], st.substeps
                         err = f"{np.abs(b - b0).max() / np.abs(b0).max():.3g}"
                         growth = f"{l2(m, b) / l2(m, b0) - 1:+.2e}"
@@ -97,13 +97,13 @@ def stripe_table():
         b0x = m.vertices[:, 2] + np.cos(3 * _u(m.vertices)) * (1 - m.vertices[:, 2] ** 2)
         for form in FORMS:
             st = advect(m, rotation, stripe(m.vertices), 0, dt=np.pi / 200, steps=100, scheme="rk4", form=form,
-                        record_every=100)
+                        record_every=100, hyperviscosity=0)
             ez = np.abs(st[-1] - stripe(back)).max()
             with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
                 warnings.simplefilter("ignore", AdvectionWarning)
                 try:
                     sx = advect(m, rotation_x, b0x, 0, dt=2 * np.pi / 400, steps=400, scheme="rk4", form=form,
-                                record_every=400)
+                                record_every=400, hyperviscosity=0)
                     ex = f"{np.abs(sx[-1] - b0x).max() / np.abs(b0x).max():.3g}"
                     gx = f"{l2(m, sx[-1]) / l2(m, b0x) - 1:+.2e}"
                 except dec.SolverError:
@@ -162,10 +162,67 @@ def one_form_table():
     return rows
 
 
+DAMPING_MESHES = dict(list(TORI.items())[:6] + [
+    ("UV sphere 32×16, about x", lambda: P.uv_sphere(32, 16)),
+    ("UV sphere 64×32, about x", lambda: P.uv_sphere(64, 32)),
+])
+
+
+def _upwind_rk4(m, flow, b0, c, steps=200):
+    """For comparison only: RK4 on L_X + c M^-1 d0^T diag(|X^flat|/2) d0 (first-order upwind diffusion)."""
+    import scipy.sparse as sp
+    from dec.advection import _stepper
+    ops = dec.DEC(m)
+    Xf = ops.as_flat(flow)
+    L = (ops.lie_matrix(Xf, 0) + c * sp.diags(1 / m.vertex_areas) @ ops.d0.T @ sp.diags(0.5 * np.abs(Xf)) @ ops.d0).tocsr()
+    n = steps * max(1, int(np.ceil(2 * np.pi / steps / dec.advection.cfl_time_step(m, Xf))))
+    step, b = _stepper(L, 2 * np.pi / n, "rk4"), b0.copy()
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(n):
+            b = step(b)
+    return b, max_growth_rate(L)
+
+
+def damping_table():
+    """One period with the hyperviscous damping of dec.advect (RK4 transport + implicit damping, the
+    default c = HYPERVISCOSITY), against no damping and first-order upwind diffusion."""
+    cs = (0.0, 0.1, 0.3, 1.0, 3.0)
+    ups = (0.25, 0.5)
+    rows = ["| mesh | " + " | ".join(f"hyperviscosity {c:g}" for c in cs) + " | "
+            + " | ".join(f"upwind {c:g}" for c in ups) + " |", "|---|" + "---:|" * (len(cs) + len(ups))]
+    for name, make in DAMPING_MESHES.items():
+        m = make()
+        if name.startswith("UV"):
+            flow, b0 = rotation_x, np.exp(-((m.vertices[:, 1] - 0.5) / 0.35) ** 2)
+        else:
+            flow, b0 = rotation, np.cos(_u(m.vertices)) * (1 + m.vertices[:, 2])
+        cells = []
+        for c in cs:
+            with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
+                warnings.simplefilter("ignore", AdvectionWarning)
+                try:
+                    b = advect(m, flow, b0, 0, dt=2 * np.pi / 200, steps=200, scheme="rk4", record_every=200,
+                               hyperviscosity=c)[-1]
+                    cells.append(f"{np.abs(b - b0).max() / np.abs(b0).max():.3g} / {l2(m, b) / l2(m, b0) - 1:+.1e}")
+                except dec.SolverError:
+                    cells.append("blew up")
+        for c in ups:
+            b, rate = _upwind_rk4(m, flow, b0, c)
+            ok = np.isfinite(b).all()
+            cells.append(f"{np.abs(b - b0).max() / np.abs(b0).max():.3g} / {l2(m, b) / l2(m, b0) - 1:+.1e}"
+                         if ok else "blew up")
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+        print(rows[-1], file=sys.stderr, flush=True)
+    return rows
+
+
 if __name__ == "__main__":
     t0 = time.perf_counter()
+    only = sys.argv[1:]
     for title, table in (("Period", period_table), ("Stripe", stripe_table), ("Consistency", consistency_table),
-                         ("1-forms", one_form_table)):
+                         ("1-forms", one_form_table), ("Damping", damping_table)):
+        if only and title not in only:
+            continue
         print(f"\n### {title}\n")
         print("\n".join(table()), flush=True)
     print(f"\n({time.perf_counter() - t0:.0f} s)")

@@ -31,6 +31,15 @@ Forms of the spatial operator (``form=``; measurements in docs/advection.md, ben
   O(1)-inconsistent (L2 error plateau 0.1-0.2, slope ~0) and D is large: it is worse there, hence not
   the default. Not defined for 1-forms (M1 is singular on quad meshes; the symmetric part of M1 L_X
   is the physical rate-of-strain term for non-Killing flows).
+
+Damping (``hyperviscosity=``, 0-forms; docs/advection.md): L_X's growing modes on irregular meshes
+are removed by a hyperviscous step after each explicit (sub-)step of h, (M + h c S_w M^-1 S_w) b' = M b
+with
+S_w = d0^T diag(l sqrt(|X^flat| / 2)) d0 (~ (|a| h^3 / 2) nabla^4 along the flow; Crank–Nicolson
+includes the term in its implicit matrix). Exact: constants unchanged, sum A_v b_v conserved, the
+vertex-area norm never increased by it. Default c = HYPERVISCOSITY = 1 for 0-forms (measured: it
+bounds every test mesh, e.g. jittered torus error 2.87 -> 0.37, UV-sphere pole crossing 3e21 ->
+0.55, and moves the regular torus' period error 0.0848 -> 0.0856); 1-forms are not damped.
 """
 import math
 import warnings
@@ -41,11 +50,16 @@ import scipy.sparse.linalg as sla
 
 from .hodge import inner_product_matrix
 from .operators import DEC
-from .solvers import MAX_DIRECT_ROWS, SolverError, solve
+from .solvers import MAX_DIRECT_ROWS, SolverError, solve, square_shift_solver
 
 SCHEMES = ("euler", "rk4", "crank_nicolson")
 #: the spatial operator: "advective" L_X itself (spec §5), "split" its skew-symmetrised form (0-forms)
 FORMS = ("advective", "split")
+#: the default hyperviscous damping of 0-forms (Advector), chosen by measurement (docs/advection.md):
+#: 0.3 is the smallest coefficient tried that keeps every test mesh bounded (0.1 lets a rotation
+#: across a 64 x 32 UV sphere's poles blow up); 1 leaves a factor 3 of margin for rougher meshes and
+#: moves the regular torus' period error by 0.9 % (0.0848 -> 0.0856)
+HYPERVISCOSITY = 1.0
 #: explicit step limit in CFL steps; Crank–Nicolson is unconditionally stable (no sub-steps)
 CFL_FACTOR = {"euler": 0.2, "rk4": 1.0, "crank_nicolson": math.inf}
 
@@ -125,6 +139,22 @@ def skew_lie_matrix(mesh, X_flat, L=None):
     return (sp.diags(1.0 / a) @ S).tocsr()
 
 
+def hyperviscosity_stiffness(mesh, X_flat):
+    """S_w = d0^T diag(w) d0 with w_e = l_e sqrt(|X^flat(e)| / 2): the flow-aligned stiffness whose
+    square H = M^-1 S_w M^-1 S_w is the hyperviscous damping of :class:`Advector` (0-forms).
+
+    On a grid of spacing h with speed a along an edge, |X^flat| = |a| h and M^-1 S_w ~ -w nabla^2,
+    so H ~ w^2 nabla^4 = (|a| h^3 / 2) nabla^4: a mode of wavenumber k is damped at the rate
+    ~ |a| h^3 k^4, which is O(|a|/h) at the grid scale (where the growing modes of L_X on irregular
+    meshes live, with rates of that order) and O(|a| h^3) on the resolved field. H is a rate (1/time),
+    the same for the same flow on a scaled copy of the mesh. M H = S_w M^-1 S_w is symmetric
+    positive semi-definite and zero on constants.
+    """
+    ops = DEC(mesh)
+    w = mesh.edge_lengths * np.sqrt(0.5 * np.abs(X_flat))
+    return (ops.d0.T @ sp.diags(w) @ ops.d0).tocsr()
+
+
 def lie_operator(mesh, X_flat, k, form="advective"):
     """The sparse transport operator of ``form`` (FORMS) on k-forms: L_X itself, or for k = 0 its
     split :func:`skew_lie_matrix`. The split is not offered for 1-forms: there the symmetric part of
@@ -149,7 +179,8 @@ class Advector:
     when Crank–Nicolson's matrix cannot be factorised.
     """
 
-    def __init__(self, mesh, X, k, *, dt, scheme="euler", form="advective", max_substeps=1000):
+    def __init__(self, mesh, X, k, *, dt, scheme="euler", form="advective", hyperviscosity=None,
+                 max_substeps=1000):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme must be one of {SCHEMES}, not {scheme!r}")
         k = int(k)
@@ -158,6 +189,7 @@ class Advector:
         dt = float(dt)
         if not math.isfinite(dt) or dt < 0:
             raise ValueError("need dt >= 0 (finite)")
+        self.hyperviscosity = _hyperviscosity(hyperviscosity, k)
         self.mesh, self.k, self.dt, self.scheme, self.form = mesh, k, dt, scheme, form
         self.flat = DEC(mesh).as_flat(X)
         self.L = lie_operator(mesh, self.flat, k, form)
@@ -170,7 +202,21 @@ class Advector:
                 f"{self.substeps} sub-steps per step (limit {max_substeps}): use crank_nicolson or a "
                 f"smaller dt", dt=dt, cfl=self.cfl, substeps=self.substeps, scheme=scheme)
         self.h = dt / self.substeps
-        self._step = _stepper(self.L, self.h, scheme)
+        c = self.hyperviscosity
+        if c and scheme == "crank_nicolson":                   # implicit anyway: damp inside the scheme
+            S = hyperviscosity_stiffness(mesh, self.flat)
+            inv_area = sp.diags(1.0 / mesh.vertex_areas)
+            self._step = _stepper((self.L + c * (inv_area @ S @ inv_area @ S)).tocsr(), self.h, scheme)
+        elif c:            # each (sub-)step: explicit transport, then the implicit damping step of h
+            # (damping per sub-step, not once per dt: growth within dt can exceed what one step
+            # damps; measured on a 64 x 32 UV sphere, which blows up with damping once per dt)
+            S = hyperviscosity_stiffness(mesh, self.flat)
+            area = mesh.vertex_areas
+            solve_damping = square_shift_solver(area, S, self.h * c)   # (M + h c S M^-1 S) x = M b
+            transport = _stepper(self.L, self.h, scheme)
+            self._step = lambda b: _damp_varying(solve_damping, area, transport(b))
+        else:
+            self._step = _stepper(self.L, self.h, scheme)
 
     def advance(self, state, steps=1):
         """The state after ``steps`` steps of dt (a new array; ``state`` is not modified)."""
@@ -179,13 +225,15 @@ class Advector:
         return state
 
 
-def advect(mesh, X, beta, k, *, dt, steps, scheme="euler", form="advective", record_every=1,
-           max_substeps=1000, callback=None):
+def advect(mesh, X, beta, k, *, dt, steps, scheme="euler", form="advective", hyperviscosity=None,
+           record_every=1, max_substeps=1000, callback=None):
     """Advect the k-form(s) ``beta`` (k = 0: (nV,) or (nV, c) channels, e.g. RGB; k = 1: (nE,) or
     (nE, c)) along X for ``steps`` steps of ``dt`` (module docstring); returns AdvectionStates.
 
     X: a callable P -> (m, 3), per-vertex (nV, 3) vectors, or its flat 1-form (nE,).
     form: "advective" (L_X, the default for both degrees) or "split" (0-forms: :func:`skew_lie_matrix`).
+    hyperviscosity: coefficient c of the hyperviscous damping (0-forms; :class:`Advector`); None: the
+    measured default HYPERVISCOSITY for 0-forms, 0 for 1-forms.
     callback(i, steps, state) is called after every step i = 1..steps with the current state (do not
     modify it); returning False stops the run: the states then end with the one of step i (recorded
     even off the ``record_every`` grid) and ``stopped`` is True.
@@ -200,7 +248,8 @@ def advect(mesh, X, beta, k, *, dt, steps, scheme="euler", form="advective", rec
     state = np.array(beta, dtype=np.float64)
     if k in (0, 1) and (state.shape[:1] != (n,) or not np.isfinite(state).all()):
         raise ValueError(f"a {k}-form needs {n} finite values along its first axis, got shape {state.shape}")
-    adv = Advector(mesh, X, k, dt=dt, scheme=scheme, form=form, max_substeps=max_substeps)
+    adv = Advector(mesh, X, k, dt=dt, scheme=scheme, form=form, hyperviscosity=hyperviscosity,
+                   max_substeps=max_substeps)
     if adv.substeps > 1:
         warnings.warn(f"dt = {adv.dt:g} exceeds the stable {scheme} step ({adv.limit:.3g} = "
                       f"{CFL_FACTOR[scheme]:g} CFL steps): each step is split into {adv.substeps} sub-steps",
@@ -223,6 +272,29 @@ def advect(mesh, X, beta, k, *, dt, steps, scheme="euler", form="advective", rec
             out.times.append(i * adv.dt)
         if out.stopped:
             break
+    return out
+
+
+def _hyperviscosity(c, k):
+    if c is None:
+        return HYPERVISCOSITY if k == 0 else 0.0
+    c = float(c)
+    if not (math.isfinite(c) and c >= 0):
+        raise ValueError(f"hyperviscosity must be a finite number >= 0, got {c}")
+    if c and k != 0:
+        raise ValueError("hyperviscosity is defined for 0-forms only; use 0 (or None) for vector fields")
+    return c
+
+
+def _damp_varying(solve_damping, area, b):
+    """The damping step on the channels of b that vary (a constant channel, e.g. an opaque alpha,
+    is left exactly as it is: S_w 1 = 0)."""
+    if np.ndim(b) == 1:
+        return b if np.ptp(b) == 0 else solve_damping(area * b)
+    out = np.array(b)
+    vary = np.ptp(b, axis=0) != 0
+    if vary.any():
+        out[:, vary] = solve_damping(area[:, None] * b[:, vary])
     return out
 
 

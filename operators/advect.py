@@ -122,6 +122,7 @@ class BakeSettings:
     steps_per_frame: int = 4
     dt: float = 0.01
     scheme: str = 'RK4'
+    damping: float = None             # hyperviscosity of colours; None: dec's measured default
     output: str = DEFAULT_OUTPUT
     arrows: bool = True
 
@@ -368,8 +369,9 @@ class AdvectionBake:
                             f"of shape keys (limit {MAX_BAKE_BYTES / 2**30:.0f} GiB); bake fewer frames")
         scheme = SCHEMES[s.scheme][0]
         try:
+            damping = (s.damping if s.damping is not None else dec_advection.HYPERVISCOSITY) if self.k == 0 else 0.0
             self.advector = dec_advection.Advector(mesh, self.X, self.k, dt=s.dt, scheme=scheme,
-                                                   max_substeps=MAX_SUBSTEPS)
+                                                   hyperviscosity=damping, max_substeps=MAX_SUBSTEPS)
         except dec_advection.StepTooLarge as exc:
             raise BakeError(f"dt = {s.dt:g} is {s.dt / exc.cfl:.0f} CFL steps ({exc.cfl:.3g}): "
                             f"{SCHEMES[s.scheme][1]} would need {exc.substeps} sub-steps per step "
@@ -494,6 +496,7 @@ class AdvectionBake:
         carrier.hide_viewport = carrier.hide_render = carrier.hide_select = True
         carrier.display_type = 'WIRE'
         for name, value in (("scheme", SCHEMES[s.scheme][0]), ("dt", s.dt),
+                            ("damping", self.advector.hyperviscosity),
                             ("steps_per_frame", s.steps_per_frame), ("substeps", self.substeps),
                             ("frame_start", s.frame_start), ("frame_end", s.frame_end),
                             ("field", self.label), ("flow", self.flow_label)):
@@ -661,6 +664,11 @@ or render). Esc cancels the bake"""
         "scheme": EnumProperty(name="Scheme", default='RK4',
                                items=[(i, label, tip) for i, (_, label, tip) in SCHEMES.items()],
                                description="Time integration scheme"),
+        "damping": FloatProperty(name="Damping", default=dec_advection.HYPERVISCOSITY, min=0.0, soft_max=5.0,
+                                 precision=3, step=1,
+                                 description="Colours: hyperviscous damping of grid-scale wiggles, which "
+                                             "otherwise grow on irregular meshes and around poles (0: "
+                                             "the paper's operator, exact transport but can blow up)"),
         "output": StringProperty(name="Output", default=DEFAULT_OUTPUT,
                                  description="Attribute the playback modifier writes (baking the same "
                                              "output again replaces the bake)"),
@@ -696,6 +704,8 @@ or render). Esc cancels the bake"""
         col.prop(self, "steps_per_frame")
         col.prop(self, "dt")
         col.prop(self, "scheme")
+        if not self.target.startswith(VECTOR_PREFIX):
+            col.prop(self, "damping")
         col.separator()
         col.prop(self, "output")
         if self.target.startswith(VECTOR_PREFIX):
@@ -704,7 +714,8 @@ or render). Esc cancels the bake"""
     def settings(self):
         return BakeSettings(target=self.target, flow=self.flow, axis=self.axis, frame_start=self.frame_start,
                             frame_end=self.frame_end, steps_per_frame=self.steps_per_frame, dt=self.dt,
-                            scheme=self.scheme, output=self.output, arrows=self.arrows)
+                            scheme=self.scheme, damping=self.damping, output=self.output,
+                            arrows=self.arrows)
 
     def _start(self, context):
         """The prepared bake, or None after an ERROR report."""

@@ -18,13 +18,14 @@ def _u(p):
     return np.arctan2(p[:, 1], p[:, 0])
 
 
-def _period(N, scheme, steps=200, max_substeps=1000):
+def _period(N, scheme, steps=200, max_substeps=1000, hyperviscosity=0.0):
+    """One period on the 2N x N torus; the time schemes are compared on the paper's operator."""
     m = P.torus(2 * N, N)
     b0 = np.cos(_u(m.vertices)) * (1 + m.vertices[:, 2])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AdvectionWarning)
         st = advect(m, rotation, b0, 0, dt=2 * np.pi / steps, steps=steps, scheme=scheme,
-                    record_every=steps, max_substeps=max_substeps)
+                    record_every=steps, max_substeps=max_substeps, hyperviscosity=hyperviscosity)
     return st, b0
 
 
@@ -146,18 +147,19 @@ def test_consistency_slopes():
     assert slope < 0.3 and e[-1] > 0.1, e                   # the split's plateau (docs/advection.md): 0.18 at N = 48
 
 
-def _polygon_period(scheme, form="advective"):
-    m = P.polygon_torus(48, 24, jitter=0.05, seed=1)
+def _polygon_period(scheme, form="advective", hyperviscosity=0.0, jitter=0.05):
+    m = P.polygon_torus(48, 24, jitter=jitter, seed=1)
     b0 = np.cos(_u(m.vertices)) * (1 + m.vertices[:, 2])
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
         warnings.simplefilter("ignore", AdvectionWarning)
-        st = advect(m, rotation, b0, 0, dt=2 * np.pi / 200, steps=200, scheme=scheme, form=form, record_every=200)
+        st = advect(m, rotation, b0, 0, dt=2 * np.pi / 200, steps=200, scheme=scheme, form=form,
+                    record_every=200, hyperviscosity=hyperviscosity)
     err = np.abs(st[-1] - b0).max() / np.abs(b0).max()
     return err, st.diagnostics[-1]["l2"][0] / st.diagnostics[0]["l2"][0] - 1
 
 
 def test_jittered_polygon_torus_period():
-    """hexagons, triangles and quads, jittered: the default (advective) operator, one period."""
+    """hexagons, triangles and quads, jittered: the paper's (advective) operator, one period."""
     err = {s: _polygon_period(s) for s in ("euler", "rk4", "crank_nicolson")}
     for s in ("rk4", "crank_nicolson"):
         assert err[s][0] < 0.2 and err[s][0] < err["euler"][0], err       # 0.185 / 0.186 vs 0.217 measured
@@ -170,11 +172,13 @@ def test_split_tames_the_uv_sphere_poles():
     m = P.uv_sphere(32, 16)
     b0 = m.vertices[:, 2] + np.cos(3 * _u(m.vertices)) * (1 - m.vertices[:, 2] ** 2)
     flow = lambda p: np.stack([0 * p[:, 0], -p[:, 2], p[:, 1]], axis=1)          # rotation about x
-    st = advect(m, flow, b0, 0, dt=2 * np.pi / 400, steps=400, scheme="rk4", form="split", record_every=400)
+    st = advect(m, flow, b0, 0, dt=2 * np.pi / 400, steps=400, scheme="rk4", form="split", record_every=400,
+                hyperviscosity=0)
     growth = st.diagnostics[-1]["l2"][0] / st.diagnostics[0]["l2"][0] - 1
     assert np.abs(st[-1] - b0).max() / np.abs(b0).max() < 1.0 and abs(growth) < 0.02      # 0.83, -6.5e-3
     with np.errstate(over="ignore", invalid="ignore"):
-        adv = advect(m, flow, b0, 0, dt=2 * np.pi / 400, steps=400, scheme="rk4", record_every=400)
+        adv = advect(m, flow, b0, 0, dt=2 * np.pi / 400, steps=400, scheme="rk4", record_every=400,
+                     hyperviscosity=0)
     assert adv.diagnostics[-1]["l2"][0] > 1e3 * adv.diagnostics[0]["l2"][0]     # advective: x 4e17 (pole fans)
 
 
@@ -206,3 +210,98 @@ def test_callback_progress_and_early_stop():
     with pytest.raises(StepTooLarge) as info:
         Advector(m, rotation, 0, dt=100.0, scheme="euler", max_substeps=10)
     assert info.value.substeps > 10 and info.value.cfl == full.cfl_step
+
+
+# ------------------------------------------------------------------ hyperviscous damping (the default)
+
+def test_hyperviscous_damping_is_an_exact_contraction_that_keeps_constants():
+    """The implicit damping step solves (M + h c S_w M^-1 S_w) x = M b: for every b the vertex-area
+    norm does not grow, constants pass unchanged and the integral sum_v A_v b_v is conserved exactly
+    (S_w 1 = 0, S_w symmetric)."""
+    from dec.advection import hyperviscosity_stiffness
+    m = P.polygon_torus(24, 12, jitter=0.2, seed=3)
+    adv = Advector(m, rotation, 0, dt=0.002, scheme="euler", hyperviscosity=1.0)
+    assert adv.substeps == 1
+    S = hyperviscosity_stiffness(m, adv.flat)
+    assert abs(S - S.T).max() == 0 and np.abs(S @ np.ones(m.n_vertices)).max() < 1e-14 * abs(S).max()
+    a = m.vertex_areas
+    zero = Advector(m, lambda p: 0 * p, 0, dt=0.002, scheme="euler", hyperviscosity=1.0)
+    assert np.allclose(zero.advance(np.ones(m.n_vertices)), 1.0, rtol=0, atol=1e-13)
+    rng = np.random.default_rng(0)
+    b = rng.standard_normal(m.n_vertices)
+    x = adv.advance(b)
+    transported = b - 0.002 * (adv.L @ b)                  # the explicit Euler part of the step
+    assert np.sqrt(a @ x**2) < np.sqrt(a @ transported**2)
+    assert abs(a @ x - a @ transported) <= 1e-12 * np.abs(a * b).sum()
+    assert np.abs(x - transported).max() > 1e-6         # and it does damp something
+
+
+@pytest.mark.parametrize("mesh, bound", [("quad j0.2", 0.4), ("polygon j0.2", 0.4)])
+def test_hyperviscosity_removes_the_blow_up_on_rough_meshes(mesh, bound):
+    """Where the paper's operator blows up over one period (errors 2.9 and 8.3 measured), the default
+    damping keeps the error below ``bound`` (0.37 / 0.36 measured) and the norm from growing."""
+    if mesh == "quad j0.2":
+        m = P.torus(48, 24, jitter=0.2, seed=1)
+    else:
+        m = P.polygon_torus(48, 24, jitter=0.2, seed=1)
+    b0 = np.cos(_u(m.vertices)) * (1 + m.vertices[:, 2])
+    run = lambda c: advect(m, rotation, b0, 0, dt=2 * np.pi / 200, steps=200, scheme="rk4",
+                           record_every=200, hyperviscosity=c)
+    err = lambda st: np.abs(st[-1] - b0).max() / np.abs(b0).max()
+    raw, damped = run(0.0), run(None)
+    assert err(raw) > 2.0 and err(damped) < bound, (err(raw), err(damped))
+    assert damped.diagnostics[-1]["l2"][0] < damped.diagnostics[0]["l2"][0]
+
+
+def test_hyperviscosity_costs_little_on_a_regular_torus_and_tames_the_poles():
+    """Regular 48 x 24 torus: the default changes the period error by < 3 % (0.0848 -> 0.0856);
+    a full turn about x across a UV sphere's pole fans: bounded (0.55 measured) instead of x 1e20."""
+    st0, b0 = _period(24, "rk4")
+    st1, _ = _period(24, "rk4", hyperviscosity=None)
+    e0, e1 = (np.abs(s[-1] - b0).max() / np.abs(b0).max() for s in (st0, st1))
+    assert abs(e1 - e0) < 0.03 * e0, (e0, e1)
+    m = P.uv_sphere(32, 16)
+    b0 = np.exp(-((m.vertices[:, 1] - 0.5) / 0.35) ** 2)
+    flow = lambda p: np.stack([0 * p[:, 0], -p[:, 2], p[:, 1]], axis=1)
+    st = advect(m, flow, b0, 0, dt=2 * np.pi / 400, steps=400, scheme="rk4", record_every=400)
+    assert np.abs(st[-1] - b0).max() < 0.7 and st.diagnostics[-1]["l2"][0] < st.diagnostics[0]["l2"][0]
+
+
+def test_hyperviscosity_is_checked_and_zero_forms_only():
+    m = P.torus(12, 6)
+    with pytest.raises(ValueError, match="0-forms"):
+        advect(m, rotation, np.zeros(m.n_edges), 1, dt=0.1, steps=1, hyperviscosity=0.1)
+    with pytest.raises(ValueError, match="hyperviscosity"):
+        advect(m, rotation, np.zeros(m.n_vertices), 0, dt=0.1, steps=1, hyperviscosity=-1)
+    st = advect(m, rotation, np.zeros(m.n_edges), 1, dt=0.1, steps=1)      # None: no damping of 1-forms
+    assert st.steps_done == 1
+
+
+@pytest.mark.parametrize("direct", [True, False])
+def test_square_shift_solver_solves_the_fourth_order_system(direct):
+    """(M + eps S M^-1 S) X = Y through one complex LU of M + i sqrt(eps) S (or CG above the size
+    limit): residual at round-off / tolerance, real result, several right-hand sides at once."""
+    import scipy.sparse as sp
+    from dec.advection import hyperviscosity_stiffness
+    from dec.solvers import square_shift_solver
+    m = P.polygon_torus(24, 12, jitter=0.2, seed=2)
+    S = hyperviscosity_stiffness(m, dec.DEC(m).as_flat(rotation))
+    a = m.vertex_areas
+    Y = np.random.default_rng(1).standard_normal((m.n_vertices, 3))
+    f = square_shift_solver(a, S, 0.7) if direct else square_shift_solver(a, S, 0.7, max_direct_rows=0)
+    X = f(Y)
+    A = sp.diags(a) + 0.7 * (S @ sp.diags(1 / a) @ S)
+    assert X.dtype == np.float64 and X.shape == Y.shape
+    assert np.abs(A @ X - Y).max() <= (1e-12 if direct else 1e-8) * np.abs(Y).max()
+
+
+def test_damping_is_the_same_on_a_scaled_copy():
+    """The damping is a rate: the same rotation on a copy of the mesh scaled by 10 (so |X| x 10, edges
+    x 10) gives the same states to round-off, with the default damping on."""
+    m = P.polygon_torus(24, 12, jitter=0.2, seed=4)
+    big = dec.PolyMesh.from_csr(10.0 * m.vertices, m.face_offsets, m.face_vertices)
+    b0 = np.cos(_u(m.vertices)) * (1 + m.vertices[:, 2])
+    run = lambda mesh: advect(mesh, rotation, b0, 0, dt=0.05, steps=10, scheme="rk4", record_every=10)[-1]
+    small_run, big_run = run(m), run(big)
+    assert np.abs(small_run - b0).max() > 1e-3                      # something happened
+    assert np.abs(small_run - big_run).max() < 1e-10

@@ -349,12 +349,17 @@ def test_large_dt_is_sub_stepped_with_a_warning(bpy, mods, capfd):
 
 
 def test_growing_modes_warn_and_a_blow_up_is_an_error(bpy, mods, capfd):
-    """A rotation across a UV sphere's poles: the discrete L_X has a mode growing like e^(9 t) there
-    (docs/bench_advect.md); its growth is a WARNING, its blow-up an ERROR that leaves nothing."""
+    """A rotation across a UV sphere's poles with Damping 0 (the paper's operator): the discrete L_X
+    has a mode growing like e^(9 t) there (docs/advection.md); its growth is a WARNING, its blow-up an
+    ERROR that leaves nothing. With the default Damping the same bake runs through without growth."""
     bpy.ops.mesh.primitive_uv_sphere_add(segments=32, ring_count=16)
     ob = bpy.context.active_object
     paint(mods, ob)
-    kw = dict(target="COLOR:Col", axis='X', frame_start=1, steps_per_frame=10, dt=0.025)
+    capfd.readouterr()
+    assert bpy.ops.mesh.dec_advect(target="COLOR:Col", axis='X', frame_start=1, frame_end=60, steps_per_frame=10,
+                                   dt=0.025, output="damped") == {'FINISHED'}
+    assert "grew by" not in capfd.readouterr().out
+    kw = dict(target="COLOR:Col", axis='X', frame_start=1, steps_per_frame=10, dt=0.025, damping=0.0)
     capfd.readouterr()
     assert bpy.ops.mesh.dec_advect(frame_end=10, **kw) == {'FINISHED'}
     assert "Warning: Sphere: the advected field's L2 norm grew by" in capfd.readouterr().out
@@ -362,7 +367,7 @@ def test_growing_modes_warn_and_a_blow_up_is_an_error(bpy, mods, capfd):
     with pytest.raises(RuntimeError, match=r"Sphere: frame \d+: the advected field blew up .*nothing was changed"):
         bpy.ops.mesh.dec_advect(frame_end=60, output="other", **kw)
     assert datablocks(bpy) == blocks and mods["bm"].snapshot_diff(before, mods["bm"].mesh_snapshot(ob)) == []
-    assert [m.name for m in ob.modifiers] == ["DEC Advect dec_advected"]
+    assert [m.name for m in ob.modifiers] == ["DEC Advect dec_advected", "DEC Advect damped"]
 
 
 def test_menus_list_the_mesh_attributes(bpy, mods):
