@@ -137,13 +137,7 @@ def write_point_float_attribute(me, name, values):
     An existing attribute of another type or domain under that name is replaced; Blender renames a
     new attribute on a clash with a reserved name, so the returned name is the one to use.
     """
-    old = me.attributes.get(name)
-    if old is not None and (old.data_type != 'FLOAT' or old.domain != 'POINT'):
-        me.attributes.remove(old)
-        old = None
-    attr = old or me.attributes.new(name=name, type='FLOAT', domain='POINT')
-    attr.data.foreach_set("value", np.ascontiguousarray(values, dtype=np.float32))
-    return attr.name
+    return _write_attribute(me, name, 'FLOAT', 'POINT', "value", values)
 
 
 def write_edge_float_attribute(me, name, values):
@@ -162,12 +156,32 @@ def write_point_color_attribute(me, name, rgba, make_active=True):
     return name
 
 
+def attribute_name_clash(ob, names):
+    """The text "the vertex group 'x' has the name of an output attribute; ..." when a vertex group or
+    UV map of ``ob`` uses one of ``names``, else None. Blender shares one namespace between them:
+    Mesh.attributes.new returns None for such a name, and a UV map (a FLOAT2 corner attribute) would
+    be replaced. Operators check this before writing anything."""
+    for kind, taken in (("vertex group", [g.name for g in ob.vertex_groups]),
+                        ("UV map", [u.name for u in ob.data.uv_layers])):
+        clash = [n for n in names if n in taken]
+        if clash:
+            return (f"the {kind} '{clash[0]}' has the name of an output attribute; rename it (the outputs "
+                    f"are {', '.join(names)})")
+    return None
+
+
 def _write_attribute(me, name, data_type, domain, prop, values):
+    """The one attribute writer: replaces an attribute of another type or domain under ``name``;
+    raises ValueError (nothing written) when Blender refuses the name, e.g. because a vertex group or
+    UV map already uses it (``attributes.new`` then returns None)."""
     old = me.attributes.get(name)
     if old is not None and (old.data_type != data_type or old.domain != domain):
         me.attributes.remove(old)
         old = None
     attr = old or me.attributes.new(name=name, type=data_type, domain=domain)
+    if attr is None:
+        raise ValueError(f"Blender refused to create the {domain.lower()} attribute '{name}' (the name is "
+                         f"taken, e.g. by a vertex group or UV map); choose another name")
     attr.data.foreach_set(prop, np.ascontiguousarray(values, dtype=np.float32).ravel())
     return attr.name
 

@@ -192,6 +192,11 @@ them as attributes, with a diverging colour map for the viewport and the Gauss-B
 
     def _measure(self, ob):
         me = ob.data
+        outputs = [GAUSSIAN_ATTRIBUTE, MEAN_ATTRIBUTE, DIHEDRAL_ATTRIBUTE] + (
+            [COLOR_ATTRIBUTE] if self.color != 'NONE' else [])
+        clash = blender_mesh.attribute_name_clash(ob, outputs)
+        if clash:
+            raise ValueError(clash)                              # before anything is written
         mesh = dec.PolyMesh.from_csr(blender_mesh.read_target_positions(ob), *blender_mesh.read_faces(me),
                                      drop_unused=True)
         short = zero_length_edge(mesh)

@@ -232,14 +232,7 @@ def output_name_clash(ob):
     """The text "vertex group 'dec_exact' ..." when a vertex group or UV map of ``ob`` has the name of
     an output attribute, else None. Blender shares one namespace between them: Mesh.attributes.new
     returns None for such a name (the write then failed half-way), and a UV map would be replaced."""
-    outputs = (*OUTPUT_VECTORS, ALPHA_ATTRIBUTE, BETA_ATTRIBUTE)
-    for kind, names in (("vertex group", [g.name for g in ob.vertex_groups]),
-                        ("UV map", [u.name for u in ob.data.uv_layers])):
-        clash = [n for n in outputs if n in names]
-        if clash:
-            return (f"the {kind} '{clash[0]}' has the name of an output attribute; rename it (the outputs "
-                    f"are {', '.join(outputs)})")
-    return None
+    return blender_mesh.attribute_name_clash(ob, (*OUTPUT_VECTORS, ALPHA_ATTRIBUTE, BETA_ATTRIBUTE))
 
 
 class MESH_OT_dec_hodge_decompose(bpy.types.Operator):

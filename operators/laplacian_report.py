@@ -71,6 +71,10 @@ positive weights, definiteness, spurious null modes) on the active mesh and writ
             return {'CANCELLED'}
         start = time.perf_counter()
         mesh = None
+        clash = blender_mesh.attribute_name_clash(ob, [NULL_MODE_ATTRIBUTE]) if self.store_null_mode else None
+        if clash:
+            self.report({'ERROR'}, f"{ob.name}: {clash}; nothing was changed")
+            return {'CANCELLED'}
         try:
             mesh = dec.PolyMesh.from_csr(blender_mesh.read_positions(me), *blender_mesh.read_faces(me),
                                          drop_unused=True)

@@ -376,3 +376,16 @@ def test_curve_operator_registration_ui_and_menus(bpy, addon):
         assert entries("draw_curvature_entry") == 0 and "dec_smooth" not in dir(bpy.ops.curve)
     finally:
         addon.register()
+
+
+def test_curvature_output_name_taken_by_a_vertex_group_is_an_error_that_changes_nothing(bpy, addon):
+    """A vertex group named like an output attribute: ERROR before anything is written."""
+    bm = importlib.import_module(addon.__name__ + ".operators.blender_mesh")
+    curv = importlib.import_module(addon.__name__ + ".operators.curvature")
+    bpy.ops.mesh.primitive_uv_sphere_add()
+    ob = bpy.context.active_object
+    ob.vertex_groups.new(name=curv.MEAN_ATTRIBUTE)
+    before = bm.mesh_snapshot(ob)
+    with pytest.raises(RuntimeError, match="vertex group"):
+        bpy.ops.mesh.dec_curvature()
+    assert bm.snapshot_diff(before, bm.mesh_snapshot(ob)) == []

@@ -605,3 +605,17 @@ def test_new_polygon_mesh_round_trips_mixed_degrees(bpy, bm, core):
     assert np.array_equal(bm.read_positions(me), src.vertices.astype(np.float32))
     assert len(me.edges) == src.n_edges
     assert not me.validate()                         # nothing to fix
+
+
+def test_attribute_writer_refuses_a_name_taken_by_a_vertex_group(bpy, bm):
+    """Blender's attributes.new returns None for a name a vertex group uses: the one writer raises a
+    ValueError naming it instead of failing later with an AttributeError, and writes nothing."""
+    bpy.ops.mesh.primitive_cube_add()
+    ob = bpy.context.active_object
+    ob.vertex_groups.new(name="taken")
+    before = set(ob.data.attributes.keys())
+    with pytest.raises(ValueError, match="'taken'"):
+        bm.write_point_float_attribute(ob.data, "taken", np.zeros(len(ob.data.vertices)))
+    assert set(ob.data.attributes.keys()) == before
+    assert bm.write_point_float_attribute(ob.data, "free", np.arange(8.0)) == "free"
+    assert np.array_equal(bm._attribute_array(ob.data.attributes["free"]), np.arange(8.0))
