@@ -1,4 +1,5 @@
-"""Sparse assembly helpers: chunked per-face loops and a preallocated COO buffer.
+"""Sparse assembly helpers: chunked per-face loops, a preallocated COO buffer, and TwinStencil
+(rows that join each face side to its twin, written straight into CSR).
 
 Per-face work is done in chunks of CHUNK faces so that temporaries stay a few MB: large fresh
 allocations cost a page fault per 4 KiB on first touch (measured here: 0.23 s for a 96 MB array,
@@ -39,7 +40,6 @@ class COOBuffer:
         """The CSR matrix of the entries added so far (duplicates summed)."""
         n = self.cursor
         return sp.csr_matrix((self.vals[:n], (self.rows[:n], self.cols[:n])), shape=self.shape)
-
 
 
 def _index_dtype(n):
