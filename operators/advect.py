@@ -63,7 +63,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 
 from .. import dec
 from ..dec import advection as dec_advection
-from . import blender_mesh, hodge_arrows
+from . import blender_mesh, hodge_arrows, poll
 from .smooth import MERGE_HINT, MESH_ERROR_HINTS, zero_length_edge
 
 #: Attribute written by the modifier unless the operator is told otherwise.
@@ -679,14 +679,7 @@ or render). Esc cancels the bake"""
 
     @classmethod
     def poll(cls, context):
-        ob = context.active_object
-        if ob is None or ob.type != 'MESH':
-            cls.poll_message_set("Needs an active mesh object")
-            return False
-        if context.mode != 'OBJECT':
-            cls.poll_message_set("Works in Object Mode")
-            return False
-        return True
+        return poll.active_mesh_in_object_mode(cls, context)
 
     def draw(self, context):
         layout = self.layout

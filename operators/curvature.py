@@ -24,7 +24,7 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from .. import dec
-from . import blender_mesh
+from . import blender_mesh, poll
 from .smooth import (MERGE_HINT, MESH_ERROR_HINTS, _enter_edit_mode, laplacian_enum_items, target_objects,
                      zero_length_edge)
 
@@ -137,13 +137,8 @@ them as attributes, with a diverging colour map for the viewport and the Gauss-B
 
     @classmethod
     def poll(cls, context):
-        if context.mode not in {'OBJECT', 'EDIT_MESH'}:
-            cls.poll_message_set("Works in Object Mode and mesh Edit Mode")
-            return False
-        if not target_objects(context):
-            cls.poll_message_set("Select a mesh object")
-            return False
-        return True
+        return poll.selected_targets(cls, context, {'OBJECT', 'EDIT_MESH'}, target_objects,
+                                     "Works in Object Mode and mesh Edit Mode", "Select a mesh object")
 
     def draw(self, context):
         layout = self.layout

@@ -33,7 +33,7 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
 from .. import dec
-from . import blender_mesh
+from . import blender_mesh, poll
 from .smooth import _enter_edit_mode, target_objects
 
 METHODS = [
@@ -153,13 +153,8 @@ only the selected points move)"""
 
     @classmethod
     def poll(cls, context):
-        if context.mode not in {'OBJECT', 'EDIT_CURVE'}:
-            cls.poll_message_set("Works in Object Mode and curve Edit Mode")
-            return False
-        if not target_curves(context):
-            cls.poll_message_set("Select a curve object")
-            return False
-        return True
+        return poll.selected_targets(cls, context, {'OBJECT', 'EDIT_CURVE'}, target_curves,
+                                     "Works in Object Mode and curve Edit Mode", "Select a curve object")
 
     def draw(self, context):
         layout = self.layout

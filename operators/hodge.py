@@ -46,7 +46,7 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty
 from .. import dec
 from ..dec.curvature import vertex_normals  # noqa: F401  (also used by tests as hodge.vertex_normals)
 from ..dec.hodge_decomposition import betti1
-from . import blender_mesh, hodge_arrows
+from . import blender_mesh, hodge_arrows, poll
 from .smooth import MERGE_HINT, MESH_ERROR_HINTS, zero_length_edge
 
 #: Names of the output attributes (Blender may rename on a clash with a reserved name).
@@ -274,14 +274,7 @@ parts, written as attributes dec_exact, dec_coexact, dec_harmonic and optionally
 
     @classmethod
     def poll(cls, context):
-        ob = context.active_object
-        if ob is None or ob.type != 'MESH':
-            cls.poll_message_set("Needs an active mesh object")
-            return False
-        if context.mode != 'OBJECT':
-            cls.poll_message_set("Works in Object Mode")
-            return False
-        return True
+        return poll.active_mesh_in_object_mode(cls, context)
 
     def draw(self, context):
         layout = self.layout

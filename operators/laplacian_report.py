@@ -13,7 +13,7 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty
 
 from .. import dec
-from . import blender_mesh
+from . import blender_mesh, poll
 from .smooth import MERGE_HINT, laplacian_enum_items, zero_length_edge
 
 TEXT_NAME = "DEC Laplacian Report"
@@ -54,14 +54,7 @@ positive weights, definiteness, spurious null modes) on the active mesh and writ
 
     @classmethod
     def poll(cls, context):
-        ob = context.active_object
-        if ob is None or ob.type != 'MESH':
-            cls.poll_message_set("Needs an active mesh object")
-            return False
-        if context.mode != 'OBJECT':
-            cls.poll_message_set("Works in Object Mode")
-            return False
-        return True
+        return poll.active_mesh_in_object_mode(cls, context)
 
     def execute(self, context):
         ob = context.active_object

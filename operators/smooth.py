@@ -31,7 +31,7 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from .. import dec
-from . import blender_mesh
+from . import blender_mesh, poll
 
 #: Vertices at or above this weight in the pin group do not move.
 PIN_WEIGHT_THRESHOLD = 0.5
@@ -219,13 +219,8 @@ In Edit Mode only the selected vertices move"""
 
     @classmethod
     def poll(cls, context):
-        if context.mode not in {'OBJECT', 'EDIT_MESH'}:
-            cls.poll_message_set("Works in Object Mode and mesh Edit Mode")
-            return False
-        if not target_objects(context):
-            cls.poll_message_set("Select a mesh object")
-            return False
-        return True
+        return poll.selected_targets(cls, context, {'OBJECT', 'EDIT_MESH'}, target_objects,
+                                     "Works in Object Mode and mesh Edit Mode", "Select a mesh object")
 
     def draw(self, context):
         draw_smoothing_properties(self.layout, self, context.active_object)
