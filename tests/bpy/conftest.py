@@ -1,5 +1,6 @@
 """Fixtures for tests that need Blender (bpy); tests/conftest.py has already isolated it."""
 
+import importlib
 import sys
 from pathlib import Path
 
@@ -17,3 +18,26 @@ def addon(repo_root):
     import addon_utils  # only importable once bpy is
 
     addon_utils.disable(mod.__name__, default_set=True)
+
+
+@pytest.fixture
+def bpy(addon):
+    """bpy with an empty scene (read_homefile keeps the add-on enabled; factory settings would not)."""
+    import bpy as _bpy
+
+    if _bpy.context.object is not None and _bpy.context.object.mode != 'OBJECT':
+        _bpy.ops.object.mode_set(mode='OBJECT')
+    _bpy.ops.wm.read_homefile(use_empty=True)
+    return _bpy
+
+
+@pytest.fixture(scope="module")
+def bm(addon):
+    """The add-on's mesh I/O module (operators/blender_mesh.py)."""
+    return importlib.import_module(addon.__name__ + ".operators.blender_mesh")
+
+
+@pytest.fixture(scope="module")
+def core(addon):
+    """The add-on's copy of the DEC core, the one the operators call."""
+    return importlib.import_module(addon.__name__ + ".dec")

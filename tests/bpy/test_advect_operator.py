@@ -13,16 +13,6 @@ import pytest
 DT = 2.0 ** -5
 
 
-@pytest.fixture
-def bpy(addon):
-    import bpy as _bpy
-
-    if _bpy.context.object is not None and _bpy.context.object.mode != 'OBJECT':
-        _bpy.ops.object.mode_set(mode='OBJECT')
-    _bpy.ops.wm.read_homefile(use_empty=True)
-    return _bpy
-
-
 @pytest.fixture(scope="module")
 def mods(addon):
     imp = lambda name: importlib.import_module(f"{addon.__name__}.{name}")   # noqa: E731

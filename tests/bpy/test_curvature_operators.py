@@ -10,26 +10,6 @@ import pytest
 DATA = Path(__file__).parents[1] / "data"
 
 
-@pytest.fixture
-def bpy(addon):
-    import bpy as _bpy
-
-    if _bpy.context.object is not None and _bpy.context.object.mode != 'OBJECT':
-        _bpy.ops.object.mode_set(mode='OBJECT')
-    _bpy.ops.wm.read_homefile(use_empty=True)
-    return _bpy
-
-
-@pytest.fixture(scope="module")
-def bm(addon):
-    return importlib.import_module(addon.__name__ + ".operators.blender_mesh")
-
-
-@pytest.fixture(scope="module")
-def core(addon):
-    return importlib.import_module(addon.__name__ + ".dec")
-
-
 def attribute(me, name, width=1):
     a = me.attributes[name]
     out = np.empty(len(a.data) * width, dtype=np.float32)

@@ -11,16 +11,6 @@ VECTORS = ("dec_exact", "dec_coexact", "dec_harmonic", "dec_field")
 NEW_ATTRIBUTES = set(VECTORS) | {"dec_alpha", "dec_beta"}
 
 
-@pytest.fixture
-def bpy(addon):
-    import bpy as _bpy
-
-    if _bpy.context.object is not None and _bpy.context.object.mode != 'OBJECT':
-        _bpy.ops.object.mode_set(mode='OBJECT')
-    _bpy.ops.wm.read_homefile(use_empty=True)
-    return _bpy
-
-
 @pytest.fixture(scope="module")
 def mods(addon):
     imp = lambda name: importlib.import_module(f"{addon.__name__}.{name}")   # noqa: E731

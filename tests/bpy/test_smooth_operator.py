@@ -11,32 +11,8 @@ import pytest
 DATA = Path(__file__).parents[1] / "data"
 
 
-# ---------------------------------------------------------------------------------------- fixtures
-
-@pytest.fixture
-def bpy(addon):
-    """bpy with an empty scene (read_homefile keeps the add-on enabled; factory settings would not)."""
-    import bpy as _bpy
-
-    if _bpy.context.object is not None and _bpy.context.object.mode != 'OBJECT':
-        _bpy.ops.object.mode_set(mode='OBJECT')
-    _bpy.ops.wm.read_homefile(use_empty=True)
-    return _bpy
-
-
-@pytest.fixture(scope="module")
-def bm(addon):
-    """The add-on's mesh I/O module (operators/blender_mesh.py)."""
-    return importlib.import_module(addon.__name__ + ".operators.blender_mesh")
-
-
-@pytest.fixture(scope="module")
-def core(addon):
-    """The add-on's copy of the DEC core, the one the operator calls."""
-    return importlib.import_module(addon.__name__ + ".dec")
-
-
 # ---------------------------------------------------------------------------------------- helpers
+# (fixtures bpy, bm, core: tests/bpy/conftest.py)
 
 def select_only(bpy, *objects):
     for ob in bpy.context.view_layer.objects:
