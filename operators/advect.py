@@ -17,6 +17,9 @@ modifier and (for colours) a material. What an artist relies on, and why:
 * Time: frame ``frame_start + i`` shows the state at t = i x Steps per Frame x dt. Explicit schemes
   whose dt exceeds the stable step (dec.advection.CFL_FACTOR CFL steps) are split into equal
   sub-steps, with a WARNING; Crank-Nicolson never needs them.
+* Damping (colours): dec's hyperviscous damping (dec.advection.HYPERVISCOSITY by default; 0 is the
+  paper's operator), which keeps the growing modes of L_X on irregular meshes from blowing up;
+  vector fields are not damped.
 * The bake (nothing of it is visible until the last frame is done):
   - a carrier object "DEC Carrier <object> <output>" in the collection "DEC Carriers": a mesh of
     loose points, one per vertex (per face for face fields), hidden in viewport and render;
