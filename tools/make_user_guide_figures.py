@@ -40,6 +40,7 @@ from matplotlib.collections import PolyCollection  # noqa: E402
 from matplotlib.patches import FancyBboxPatch  # noqa: E402
 
 from addon_loader import load_addon  # noqa: E402
+from render_setup import aim_camera, light_and_render  # noqa: E402
 
 BG, PANEL, WIDGET, TEXT, DIM, ACCENT = "#303030", "#3d3d3d", "#545454", "#e6e6e6", "#9a9a9a", "#4772b3"
 
@@ -206,28 +207,9 @@ def smooth_render(addon):
     res = (1200, 460)
     cam_data.ortho_scale = 1.06 * max(np.ptp(px), np.ptp(py) * res[0] / res[1])   # the wider side
     centre = centre + 0.5 * (px.max() + px.min()) * right + 0.5 * (py.max() + py.min()) * up
-    cam.location = tuple(centre + 6 * gap * d)
-    direction = -d
-    from mathutils import Vector
-    cam.rotation_euler = Vector(direction).to_track_quat('-Z', 'Y').to_euler()
-    scene.camera = cam
-    sun_data = bpy.data.lights.new("sun", 'SUN')
-    sun_data.energy = 3.0
-    sun = bpy.data.objects.new("sun", sun_data)
-    sun.rotation_euler = (0.7, 0.2, 0.9)
-    scene.collection.objects.link(sun)
-    world = bpy.data.worlds.new("w")
-    world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.35, 0.37, 0.4, 1)
-    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.8
-    scene.world = world
-    scene.render.engine = 'CYCLES'
-    scene.cycles.device = 'CPU'
-    scene.cycles.samples = 24
-    scene.cycles.use_denoising = False
-    scene.render.resolution_x, scene.render.resolution_y = res
-    scene.render.film_transparent = False
-    scene.view_settings.view_transform = 'Standard'
+    aim_camera(scene, cam, centre + 6 * gap * d, -d)
+    light_and_render(scene, sun_energy=3.0, sun_rotation=(0.7, 0.2, 0.9), world_color=(0.35, 0.37, 0.4),
+                     world_strength=0.8, samples=24, resolution=res)
     tmp = Path(SCRATCH) / "render.png"
     scene.render.filepath = str(tmp)
     bpy.ops.render.render(write_still=True)

@@ -37,6 +37,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from addon_loader import load_addon  # noqa: E402
+from render_setup import aim_camera, light_and_render  # noqa: E402
 
 FRAMES = 61                 # baked frames 1..61
 STEPS_PER_FRAME = 4
@@ -63,27 +64,9 @@ def scene_setup(scene):
     scene.collection.objects.link(cam)
     d = np.array([0.3, -1.0, 1.1])
     d /= np.linalg.norm(d)
-    cam.location = tuple(7.0 * d)
-    from mathutils import Vector
-    cam.rotation_euler = Vector(-d).to_track_quat('-Z', 'Y').to_euler()
-    scene.camera = cam
-    sun_data = bpy.data.lights.new("sun", 'SUN')
-    sun_data.energy = 3.0
-    sun = bpy.data.objects.new("sun", sun_data)
-    sun.rotation_euler = (0.6, 0.2, 0.9)
-    scene.collection.objects.link(sun)
-    world = bpy.data.worlds.new("w")
-    world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (1.0, 1.0, 1.0, 1)
-    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.9
-    scene.world = world
-    scene.render.engine = 'CYCLES'
-    scene.cycles.device = 'CPU'
-    scene.cycles.samples = SAMPLES
-    scene.cycles.use_denoising = False
-    scene.render.resolution_x = scene.render.resolution_y = SIZE
-    scene.render.film_transparent = False
-    scene.view_settings.view_transform = 'Standard'
+    aim_camera(scene, cam, 7.0 * d, -d)
+    light_and_render(scene, sun_energy=3.0, sun_rotation=(0.6, 0.2, 0.9), world_color=(1.0, 1.0, 1.0),
+                     world_strength=0.9, samples=SAMPLES, resolution=(SIZE, SIZE))
 
 
 def render(addon, out):

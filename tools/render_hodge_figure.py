@@ -35,6 +35,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from addon_loader import load_addon  # noqa: E402
+from render_setup import aim_camera, light_and_render  # noqa: E402
 
 from dec import primitives  # noqa: E402
 
@@ -90,26 +91,9 @@ def render(addon, out):
     scene.collection.objects.link(cam)
     d = np.array([0.0, -0.9, 1.0])
     d /= np.linalg.norm(d)
-    cam.location = tuple(20 * d)
-    from mathutils import Vector
-    cam.rotation_euler = Vector(-d).to_track_quat('-Z', 'Y').to_euler()
-    scene.camera = cam
-    sun_data = bpy.data.lights.new("sun", 'SUN')
-    sun_data.energy = 3.5
-    sun = bpy.data.objects.new("sun", sun_data)
-    sun.rotation_euler = (0.5, 0.3, 0.6)
-    scene.collection.objects.link(sun)
-    world = bpy.data.worlds.new("w")
-    world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.9, 0.9, 0.92, 1)
-    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.6
-    scene.world = world
-    scene.render.engine = 'CYCLES'
-    scene.cycles.device = 'CPU'
-    scene.cycles.samples = SAMPLES
-    scene.cycles.use_denoising = False
-    scene.render.resolution_x, scene.render.resolution_y = RESOLUTION
-    scene.view_settings.view_transform = 'Standard'
+    aim_camera(scene, cam, 20 * d, -d)
+    light_and_render(scene, sun_energy=3.5, sun_rotation=(0.5, 0.3, 0.6), world_color=(0.9, 0.9, 0.92),
+                     world_strength=0.6, samples=SAMPLES, resolution=RESOLUTION)
     tmp = Path(SCRATCH) / "render.png"
     scene.render.filepath = str(tmp)
     bpy.ops.render.render(write_still=True)
