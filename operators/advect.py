@@ -372,9 +372,9 @@ class AdvectionBake:
                             f"of shape keys (limit {MAX_BAKE_BYTES / 2**30:.0f} GiB); bake fewer frames")
         scheme = SCHEMES[s.scheme][0]
         try:
-            damping = (s.damping if s.damping is not None else dec_advection.HYPERVISCOSITY) if self.k == 0 else 0.0
-            self.advector = dec_advection.Advector(mesh, self.X, self.k, dt=s.dt, scheme=scheme,
-                                                   hyperviscosity=damping, max_substeps=MAX_SUBSTEPS)
+            self.advector = dec_advection.Advector(    # damping None: dec's default (colours only)
+                mesh, self.X, self.k, dt=s.dt, scheme=scheme,
+                hyperviscosity=s.damping if self.k == 0 else 0.0, max_substeps=MAX_SUBSTEPS)
         except dec_advection.StepTooLarge as exc:
             raise BakeError(f"dt = {s.dt:g} is {s.dt / exc.cfl:.0f} CFL steps ({exc.cfl:.3g}): "
                             f"{SCHEMES[s.scheme][1]} would need {exc.substeps} sub-steps per step "
