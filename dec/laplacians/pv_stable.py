@@ -30,7 +30,7 @@ import scipy.sparse as sp
 
 from ..operators import minus_z_rows
 from ..assembly import chunks
-from .base import assemble_vertex_blocks, coboundary, lumped_mass, register
+from .base import coboundary, lumped_mass, register
 from .polygon import face_gradients, projected_side_vectors, side_range_basis
 
 
@@ -43,11 +43,6 @@ def _hourglass_blocks(mesh, g, sl):
     out = np.matmul(dq, dq.transpose(0, 2, 1))
     np.subtract((D.T @ D)[None], out, out=out)
     return out
-
-
-def hourglass_stiffness(mesh):
-    """S_hg = sum_f D_f^T C_f C_f^T D_f (V x V, symmetric PSD)."""
-    return assemble_vertex_blocks(mesh, lambda g, sl: _hourglass_blocks(mesh, g, sl))
 
 
 def _jump_corner_values(mesh):
@@ -72,14 +67,6 @@ def _jump_corner_values(mesh):
             coef = np.matmul(nu[edges], G) * (sign * sqrt_w[edges])[:, :, None]   # (k, n sides, n verts)
             vals[st.group_slice(g, sl)] = coef.ravel()
     return vals
-
-
-def gradient_jump_stiffness(mesh):
-    """S_jump = J^T W J, (J u)(e) = <G_f1 u - G_f2 u, nu_e> the jump of the face gradients across the
-    interior edge e in the direction nu_e ⟂ e (in the mean tangent plane of f1, f2), W = diag(w_e)."""
-    data, cols, ptr = mesh.twin_stencil.edge_rows(_jump_corner_values(mesh))
-    J = sp.csr_matrix((data, cols, ptr), shape=(len(ptr) - 1, mesh.n_vertices))
-    return (J.T.tocsr() @ J).tocsr()
 
 
 class _StackedPattern:
