@@ -46,6 +46,13 @@ def _index_dtype(n):
     return np.int32 if n < np.iinfo(np.int32).max else np.int64
 
 
+def _wrap_add(a, k, n):
+    """(a + k) mod n for 0 <= a < n and 0 <= k < n, elementwise, in a's dtype."""
+    out = a + k
+    out -= np.where(out >= n, n, 0).astype(out.dtype)
+    return out
+
+
 def _by_offset(lengths):
     """For consecutive segments of the given lengths: yields (m, the segments longer than m), m = 0, 1, ..
     (a loop over the longest segment's length, each step vectorised over the segments; cheaper than
@@ -75,89 +82,108 @@ class TwinStencil:
     """
 
     def __init__(self, mesh):
-        cf, deg, off = mesh.corner_face, mesh.face_degree, mesh.face_offsets
-        nc = len(cf)
+        nc = mesh.n_corners
+        # every position below is bounded by the layout size sum_f n_f^2 (face rows hold
+        # n_f + sum (n_twin - 2) <= sum n_f^2 entries, edge rows fewer): int32 where that fits, from
+        # the start (half the memory of int64, and fresh memory is what this costs at 1M vertices)
+        total = int(np.sum(mesh.face_degree.astype(np.int64) ** 2))
+        pos = _index_dtype(total + nc + 1)
         idx = _index_dtype(mesh.n_vertices)
+        cf, deg, off = mesh.corner_face.astype(pos), mesh.face_degree.astype(pos), mesh.face_offsets.astype(pos)
+        fv = mesh.face_vertices.astype(idx)
         self.corner_next = mesh.corner_next
         # corner-vertex layout by group; cv_row_* list the corner rows in layout order
-        self.group_start = np.cumsum([0] + [len(g.faces) * g.n * g.n for g in mesh.groups])
+        self.group_start = np.cumsum([0] + [len(g.faces) * g.n * g.n for g in mesh.groups]).astype(pos)
         self._group_base = {id(g): int(b) for g, b in zip(mesh.groups, self.group_start)}
-        self.cv_start = np.empty(nc, dtype=np.int64)
-        self.cv_vertex = np.empty(self.group_start[-1], dtype=idx)
+        self.cv_start = np.empty(nc, dtype=pos)
         for g, base in zip(mesh.groups, self.group_start):
             n = g.n
-            self.cv_start[g.corners] = base + (np.arange(len(g.faces)) * (n * n))[:, None] + np.arange(0, n * n, n)
-            self.cv_vertex[self.group_slice(g)] = np.broadcast_to(g.verts[:, None, :], (len(g.faces), n, n)).ravel()
-        self.cv_row_corner = np.concatenate([g.corners.ravel() for g in mesh.groups])
+            self.cv_start[g.corners] = (base + (np.arange(len(g.faces), dtype=pos) * (n * n))[:, None]
+                                        + np.arange(0, n * n, n, dtype=pos))
+        self.cv_row_corner = np.concatenate([g.corners.ravel() for g in mesh.groups]).astype(pos)
         self.cv_row_ptr = np.append(self.cv_start[self.cv_row_corner], self.group_start[-1])
-        loc = np.arange(nc) - off[cf]
+        loc = np.arange(nc, dtype=pos)
+        loc -= off[cf]
         n_c = deg[cf]
         twin = mesh.corner_twin
         self.inner = inner = twin >= 0
-        t = np.where(inner, twin, 0)
+        t = np.where(inner, twin, 0).astype(pos)
         n_t = deg[cf[t]]
+        loc_t, start_t = loc[t], self.cv_start[t]
         # the twin's slots j and j + 1; own slots i and i + 1
-        self.twin_slot0 = self.cv_start[t] + loc[t]
-        self.twin_slot1 = self.cv_start[t] + (loc[t] + 1) % n_t
+        self.twin_slot0 = start_t + loc_t
+        self.twin_slot1 = _wrap_add(loc_t, 1, n_t)
+        self.twin_slot1 += start_t
         self.own_slot = self.cv_start + loc
-        self.own_slot_next = self.cv_start + (loc + 1) % n_c
+        self.own_slot_next = _wrap_add(loc, 1, n_c)
+        self.own_slot_next += self.cv_start
         # outer segments: n_t - 2 slots of the twin per inner corner, in corner order
-        outer_len = np.where(inner, n_t - 2, 0)
-        outer_start = np.cumsum(outer_len) - outer_len
-        n_outer = int(outer_len.sum())
-        self.outer_src = np.empty(n_outer, dtype=np.int64)
+        outer_len = np.where(inner, n_t - 2, 0).astype(pos)
+        outer_start = np.cumsum(outer_len, dtype=pos)
+        outer_start -= outer_len
+        n_outer = int(outer_start[-1] + outer_len[-1]) if nc else 0
+        self.outer_src = np.empty(n_outer, dtype=pos)
         outer_vertex = np.empty(n_outer, dtype=idx)
         # face rows: [own n_f slots (corner layout) | outer segments of the face's corners]
-        face_outer = np.bincount(cf, weights=outer_len, minlength=mesh.n_faces).astype(np.int64)
-        self.face_indptr = np.zeros(mesh.n_faces + 1, dtype=np.int64)
+        face_outer = np.bincount(cf, weights=outer_len, minlength=mesh.n_faces).astype(pos)
+        self.face_indptr = np.zeros(mesh.n_faces + 1, dtype=pos)
         np.cumsum(deg + face_outer, out=self.face_indptr[1:])
-        self.face_own_pos = self.face_indptr[cf] + loc
-        self.face_outer_pos = np.empty(n_outer, dtype=np.int64)
+        row_start = self.face_indptr[cf]
+        self.face_own_pos = row_start + loc
+        self.face_outer_pos = np.empty(n_outer, dtype=pos)
         # the outer segment of corner c starts after f's own slots and the segments of f's earlier corners
-        seg_base = self.face_indptr[cf] + n_c + outer_start - outer_start[off[cf]]
+        seg_base = row_start
+        seg_base += n_c
+        seg_base += outer_start
+        seg_base -= outer_start[off[cf]]
         for m, sel in _by_offset(outer_len):
             ts = t[sel]
-            kk = loc[ts] + m + 2
-            kk -= np.where(kk >= n_t[sel], n_t[sel], 0)                          # (j + m + 2) mod n_t
+            kk = _wrap_add(loc_t[sel], m + 2, n_t[sel])                       # (j + m + 2) mod n_t
             o = outer_start[sel] + m
-            self.outer_src[o] = self.cv_start[ts] + kk
-            outer_vertex[o] = mesh.face_vertices[off[cf[ts]] + kk]
+            self.outer_src[o] = start_t[sel] + kk
+            outer_vertex[o] = fv[off[cf[ts]] + kk]
             self.face_outer_pos[o] = seg_base[sel] + m
-        self.face_cols = np.empty(self.face_indptr[-1], dtype=idx)
-        self.face_cols[self.face_own_pos] = mesh.face_vertices
-        self.face_cols[self.face_outer_pos] = outer_vertex
+        del seg_base, row_start, loc_t, start_t
         # edge rows: one per interior edge, from its first corner c < twin(c): [n_f own | outer]
-        first = np.flatnonzero(inner & (np.arange(nc) < twin))
+        first = np.flatnonzero(inner & (np.arange(nc) < twin)).astype(pos)
         self.edge_row_corner, self.edge_row_edge = first, mesh.corner_edge[first]
-        self.edge_indptr = np.zeros(len(first) + 1, dtype=np.int64)
+        self.edge_indptr = np.zeros(len(first) + 1, dtype=pos)
         nf_first, no_first = n_c[first], outer_len[first]
         np.cumsum(nf_first + no_first, out=self.edge_indptr[1:])
-        n_own = int(nf_first.sum())
-        self.edge_own_src = np.empty(n_own, dtype=np.int64)
-        self.edge_own_pos = np.empty(n_own, dtype=np.int64)
-        own_start = np.cumsum(nf_first) - nf_first
+        # one buffer for the columns of the face rows, the edge rows and the corner-vertex layout, in
+        # that order: users stacking these rows (pv_stable) take it whole instead of concatenating
+        n_face, n_edge = int(self.face_indptr[-1]), int(self.edge_indptr[-1])
+        self.stacked_cols = np.empty(n_face + n_edge + int(self.group_start[-1]), dtype=idx)
+        self.face_cols = self.stacked_cols[:n_face]
+        self.edge_cols = self.stacked_cols[n_face:n_face + n_edge]
+        self.cv_vertex = self.stacked_cols[n_face + n_edge:]
+        for g in mesh.groups:
+            n = g.n
+            self.cv_vertex[self.group_slice(g)] = np.broadcast_to(
+                g.verts.astype(idx)[:, None, :], (len(g.faces), n, n)).ravel()
+        self.face_cols[self.face_own_pos] = fv
+        self.face_cols[self.face_outer_pos] = outer_vertex
+        n_own = int(nf_first.sum(dtype=np.int64))
+        self.edge_own_src = np.empty(n_own, dtype=pos)
+        self.edge_own_pos = np.empty(n_own, dtype=pos)
+        own_start = np.cumsum(nf_first, dtype=pos)
+        own_start -= nf_first
         for k, sel in _by_offset(nf_first):
             self.edge_own_src[own_start[sel] + k] = self.cv_start[first[sel]] + k
             self.edge_own_pos[own_start[sel] + k] = self.edge_indptr[sel] + k
-        n_eo = int(no_first.sum())
-        src = np.empty(n_eo, dtype=np.int64)
-        self.edge_outer_pos = np.empty(n_eo, dtype=np.int64)
-        eo_start = np.cumsum(no_first) - no_first
+        n_eo = int(no_first.sum(dtype=np.int64))
+        src = np.empty(n_eo, dtype=pos)
+        self.edge_outer_pos = np.empty(n_eo, dtype=pos)
+        eo_start = np.cumsum(no_first, dtype=pos)
+        eo_start -= no_first
         for k, sel in _by_offset(no_first):
             src[eo_start[sel] + k] = outer_start[first[sel]] + k
             self.edge_outer_pos[eo_start[sel] + k] = self.edge_indptr[sel] + nf_first[sel] + k
         self.edge_outer_src = self.outer_src[src]
-        self.edge_cols = np.empty(self.edge_indptr[-1], dtype=idx)
         self.edge_cols[self.edge_own_pos] = self.cv_vertex[self.edge_own_src]
         self.edge_cols[self.edge_outer_pos] = outer_vertex[src]
         self._edge_base = self.edge_indptr[:-1] - self.cv_start[first]   # own slot s of row r: base[r] + s
         self.cache = {}                                  # patterns built on top of this one, by their users
-        # every stored index is below the largest layout size: keep them as int32 where that fits
-        # (half the memory, and memory traffic is what these arrays cost)
-        pos = _index_dtype(max(self.group_start[-1], self.face_indptr[-1], self.edge_indptr[-1], nc + 1))
-        for name, value in list(vars(self).items()):
-            if isinstance(value, np.ndarray) and value.dtype == np.int64 and name != "corner_next":
-                setattr(self, name, value.astype(pos))
 
     def group_slice(self, g, sl=slice(None)):
         """The corner-vertex slots of group g's faces ``sl`` (a contiguous block of len * n^2)."""

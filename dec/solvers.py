@@ -12,6 +12,19 @@ sides (benchmarks/solvers.py; 2-core machine):
 So: symmetric positive definite systems use conjugate gradients, others BiCGSTAB, both with a Jacobi
 preconditioner and a relative residual tolerance; SuperLU (MMD on A^T + A) is the fallback when the
 Krylov method does not converge, for systems small enough to factor.
+
+The columns run in lockstep, in single precision where the tolerance allows (``solve``). One smoothing
+step of the default Laplacian (pv_stable, dt = 1, tolerance 1e-4 mean edge lengths), 3 columns:
+
+| rows | scipy bicgstab per column | lockstep, float64 | lockstep, float32 + float64 check |
+|---|---|---|---|
+| 98,306 | 0.26 s | 0.27 s | 0.27 s |
+| 998,786 | 10.8 s | 12.2 s | 8.0 s |
+
+At 1M rows a mat-vec streams the matrix from memory (float32: 26 ms against 33–37 ms); at 100k it
+is compute-bound and the precision does not matter. scipy's product with several vectors at once is
+no faster per vector than single products (6.4 ms against 3 x 1.6 ms at 100k), so each step takes
+one single product per column.
 """
 import numpy as np
 import scipy.sparse as sp
@@ -30,44 +43,174 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
     """Solve A X = B for a sparse square A and B of shape (n,) or (n, k); returns X like B.
 
     ``spd``: A is symmetric positive definite (CG); otherwise BiCGSTAB. Both Jacobi-preconditioned,
-    stopping per column at ||A x - b|| <= max(rtol ||b||, atol); on non-convergence falls back to
-    SuperLU where feasible. Raises SolverError when no method produces a finite solution within
-    tolerance.
+    run on all columns in lockstep, stopping per column at ||A x - b|| <= max(rtol ||b||, atol).
+    When that asks for no more than single precision can give (a residual reduction of at most
+    MIXED_MAX_REDUCTION), the Krylov method runs in float32 on the correction to x0 and float64
+    checks the result (mixed-precision refinement: half the memory traffic per mat-vec, measured
+    1.45x faster at 1M rows); columns it leaves short of the tolerance continue in float64, and
+    columns that do not converge fall back to SuperLU where feasible. Raises SolverError when no
+    method produces a finite solution within tolerance.
     """
     A = sp.csr_matrix(A)
     B = np.asarray(B, dtype=np.float64)
-    cols = B.reshape(len(B), -1)
-    X0 = None if x0 is None else np.asarray(x0, dtype=np.float64).reshape(cols.shape)
-    if not (np.isfinite(A.data).all() and np.isfinite(cols).all()):
+    rows = np.ascontiguousarray(B.reshape(len(B), -1).T)               # (k, n): one row per column
+    X = np.zeros_like(rows) if x0 is None else np.array(np.reshape(x0, rows.T.shape).T, dtype=np.float64, order="C")
+    if not (np.isfinite(A.data).all() and np.isfinite(rows).all() and np.isfinite(X).all()):
         raise SolverError("the linear system has non-finite entries")
     diag = A.diagonal()
     if np.any(diag == 0):
         raise SolverError(f"the system matrix has {int(np.sum(diag == 0))} zero diagonal entries")
-    jacobi = sla.LinearOperator(A.shape, matvec=lambda x: x / diag, dtype=np.float64)
-    method = sla.cg if spd else sla.bicgstab
     maxiter = maxiter or max(1000, 10 * int(np.sqrt(A.shape[0])))
-    out = np.empty_like(cols)
-    failed = []
-    for k in range(cols.shape[1]):
-        b = cols[:, k]
-        if not b.any():
-            out[:, k] = 0.0
-            continue
-        x, info = method(A, b, x0=None if X0 is None else X0[:, k], rtol=rtol, atol=atol,
-                         maxiter=maxiter, M=jacobi)
-        tol = _relative_tolerance(b, rtol, atol)
-        if info != 0 or not np.isfinite(x).all() or _residual(A, x, b) > 10 * tol:
-            failed.append(k)
-        out[:, k] = x
-    if failed:
-        out[:, failed] = _direct(A, cols[:, failed], min(_relative_tolerance(cols[:, k], rtol, atol) for k in failed))
-    return out.reshape(B.shape)
+    norms = _row_norms(rows)
+    tol = np.maximum(rtol * norms, atol)
+    X[norms == 0] = 0.0
+    krylov = _cg_rows if spd else _bicgstab_rows
+    R = rows - _matvec_rows(A, X)
+    r_norms = _row_norms(R)
+    short = r_norms > tol
+    if short.any() and np.all(tol[short] >= MIXED_MAX_REDUCTION * r_norms[short]):
+        # on unit residuals, so that the float32 run is the same for a scaled copy of the problem
+        scale = r_norms[short][:, None]
+        A32 = sp.csr_matrix((A.data.astype(np.float32), A.indices, A.indptr), shape=A.shape)
+        D, _ = krylov(A32, (R[short] / scale).astype(np.float32), np.zeros(R[short].shape, np.float32),
+                      (SINGLE_SAFETY * tol[short] / scale[:, 0]).astype(np.float32), maxiter,
+                      (1.0 / diag).astype(np.float32))
+        X[short] += scale * D
+        R[short] = rows[short] - _matvec_rows(A, X[short])
+        short = _row_norms(R) > tol
+    if short.any():
+        X[short], _ = krylov(A, rows[short], X[short], tol[short], maxiter, 1.0 / diag)
+        # the recurrences' residuals can drift from the true ones: check those
+        R[short] = rows[short] - _matvec_rows(A, X[short])
+    good = np.isfinite(X).all(axis=1) & (_row_norms(R) <= 10 * tol)
+    failed = np.flatnonzero(~good & (norms > 0))
+    if failed.size:
+        X[failed] = _direct(A, rows[failed].T, float(np.min(tol[failed] / norms[failed]))).T
+    return X.T.reshape(B.shape).copy()
 
 
-def _relative_tolerance(b, rtol, atol):
-    """The relative residual that max(rtol ||b||, atol) allows for this right-hand side."""
-    bn = np.linalg.norm(b)
-    return max(rtol, atol / bn) if bn > 0 else np.inf
+#: Single precision is used when the solve has to cut the residual by at most this factor ...
+MIXED_MAX_REDUCTION = 1e-5
+#: ... and it aims a little below the tolerance, as its recurrence residual drifts from float64's.
+SINGLE_SAFETY = 0.5
+
+
+def _matvec_rows(A, X):
+    """A x for every row x of the (k, n) array X (k single products: scipy's multi-vector product
+    is no faster per vector, measured)."""
+    out = np.empty_like(X)
+    for j in range(len(X)):
+        out[j] = A @ X[j]
+    return out
+
+
+def _row_norms(X):
+    return np.sqrt(np.einsum("ij,ij->i", X, X))
+
+
+def _row_dots(X, Y):
+    return np.einsum("ij,ij->i", X, Y)
+
+
+class _Live:
+    """The systems of a lockstep Krylov run still iterating: ``ids`` into the output, and the state
+    restricted to them (dropping finished systems keeps every step's work on live ones)."""
+
+    def __init__(self, k):
+        self.ids = np.arange(k)
+
+    def keep(self, mask, *arrays):
+        self.ids = self.ids[mask]
+        return [a[mask] for a in arrays]
+
+
+def _bicgstab_rows(A, B, X, tol, maxiter, inv_diag):
+    """Jacobi-preconditioned BiCGSTAB (van der Vorst 1992) on the systems A x_j = b_j, one per row of
+    B (k, n), in lockstep; returns (X, converged per row). Row j stops at ||b_j - A x_j|| <= tol[j];
+    a breakdown (rho = 0, <r0, v> = 0, or omega = 0 before convergence) stops it unconverged."""
+    out = X.copy()
+    converged = np.zeros(len(B), dtype=bool)
+    R = B - _matvec_rows(A, X)
+    done = _row_norms(R) <= tol
+    converged[done] = True
+    live = _Live(len(B))
+    X, R, tol = live.keep(~done, X, R, tol)
+    R0 = R.copy()
+    P = np.zeros_like(R)
+    V = np.zeros_like(R)
+    one = np.ones(len(R), dtype=R.dtype)
+    rho_old, alpha, omega = one, one, one
+    for _ in range(maxiter):
+        if not live.ids.size:
+            break
+        rho = _row_dots(R0, R)
+        ok = rho != 0
+        beta = np.divide(rho * alpha, rho_old * omega, out=np.zeros_like(rho), where=ok)[:, None]
+        P -= omega[:, None] * V                       # p = r + beta (p - omega v)
+        P *= beta
+        P += R
+        Ph = P * inv_diag
+        V = _matvec_rows(A, Ph)
+        rv = _row_dots(R0, V)
+        ok &= rv != 0
+        alpha = np.divide(rho, rv, out=np.zeros_like(rho), where=ok)
+        R -= alpha[:, None] * V                       # s = r - alpha v, in R's buffer
+        X += alpha[:, None] * Ph
+        early = ok & (_row_norms(R) <= tol)
+        Sh = R * inv_diag
+        T = _matvec_rows(A, Sh)
+        tt = _row_dots(T, T)
+        omega = np.divide(_row_dots(T, R), tt, out=np.zeros_like(rho), where=ok & ~early & (tt > 0))
+        X += omega[:, None] * Sh
+        R -= omega[:, None] * T
+        done = early | (ok & (_row_norms(R) <= tol))
+        stop = done | ~ok | (omega == 0)
+        rho_old = rho
+        if stop.any():
+            out[live.ids[stop]] = X[stop]
+            converged[live.ids[done]] = True
+            X, R, R0, P, V, tol, rho_old, alpha, omega = live.keep(
+                ~stop, X, R, R0, P, V, tol, rho_old, alpha, omega)
+    out[live.ids] = X
+    return out, converged
+
+
+def _cg_rows(A, B, X, tol, maxiter, inv_diag):
+    """Jacobi-preconditioned conjugate gradients on the systems A x_j = b_j, one per row of B (k, n),
+    in lockstep; returns (X, converged per row). Row j stops at ||b_j - A x_j|| <= tol[j]."""
+    out = X.copy()
+    converged = np.zeros(len(B), dtype=bool)
+    R = B - _matvec_rows(A, X)
+    done = _row_norms(R) <= tol
+    converged[done] = True
+    live = _Live(len(B))
+    X, R, tol = live.keep(~done, X, R, tol)
+    Z = R * inv_diag
+    P = Z.copy()
+    rz = _row_dots(R, Z)
+    for _ in range(maxiter):
+        if not live.ids.size:
+            break
+        Q = _matvec_rows(A, P)
+        pq = _row_dots(P, Q)
+        ok = (pq > 0) & (rz > 0)
+        alpha = np.divide(rz, pq, out=np.zeros_like(rz), where=ok)
+        X += alpha[:, None] * P
+        R -= alpha[:, None] * Q
+        done = ok & (_row_norms(R) <= tol)
+        Z = R * inv_diag
+        rz_new = _row_dots(R, Z)
+        beta = np.divide(rz_new, rz, out=np.zeros_like(rz), where=ok)
+        P *= beta[:, None]
+        P += Z
+        rz = rz_new
+        stop = done | ~ok
+        if stop.any():
+            out[live.ids[stop]] = X[stop]
+            converged[live.ids[done]] = True
+            X, R, P, tol, rz = live.keep(~stop, X, R, P, tol, rz)
+    out[live.ids] = X
+    return out, converged
 
 
 def _residual(A, x, b):

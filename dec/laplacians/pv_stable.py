@@ -87,7 +87,8 @@ class _StackedPattern:
         self.q_indptr = np.concatenate([st.face_indptr, nf_nnz + e_ptr[1:], nf_nnz + ne_nnz + st.cv_row_ptr[1:]])
         if self.q_indptr[-1] >= np.iinfo(np.int32).max:
             self.q_indptr = self.q_indptr.astype(np.int64)
-        self.q_indices = np.concatenate([st.face_cols, e_cols, st.cv_vertex])
+        # the stencil keeps [face | edge | corner-vertex] columns in one buffer: Q shares it
+        self.q_indices = st.stacked_cols if with_jump else np.concatenate([st.face_cols, st.cv_vertex])
         # P by columns: S2 on faces (f's vertices), M0^-1 J^T on edges (the edge row's columns),
         # M0^-1 on corners (the corner's vertex, corners in layout order)
         self.corner_vertex = fv[st.cv_row_corner].astype(e_cols.dtype)

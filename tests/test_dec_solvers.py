@@ -1,0 +1,111 @@
+"""dec.solvers.solve: lockstep Krylov on several right-hand sides, the mixed-precision pass, the
+per-column tolerance, and the fallbacks."""
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+import dec.solvers as solvers
+from dec import primitives
+from dec.laplacians import LAPLACIANS
+from dec.solvers import SolverError, solve
+
+
+def _system(name="pv_stable", n=16, dt=1.0, symmetric_form=False):
+    """(I + tau L) or, for symmetric_form, (M + tau M L) of a noisy quad sphere; and its positions."""
+    m = primitives.cube_sphere(n)
+    rng = np.random.default_rng(1)
+    m = m.with_vertices(m.vertices * (1 + 0.01 * rng.standard_normal((m.n_vertices, 1))))
+    L, M = LAPLACIANS[name](m)
+    tau = dt * m.mean_edge_length ** 2
+    if symmetric_form:
+        mass = M.diagonal()
+        return (sp.diags(mass) + tau * (sp.diags(mass) @ L)).tocsr(), mass[:, None] * m.vertices
+    return (sp.identity(L.shape[0]) + tau * L).tocsr(), m.vertices.copy()
+
+
+def _residuals(A, X, B):
+    return np.linalg.norm(B - A @ X, axis=0)
+
+
+@pytest.mark.parametrize("spd,name", [(False, "pv_stable"), (False, "pv"), (True, "aw11")])
+def test_every_column_meets_its_own_tolerance(spd, name):
+    A, B = _system(name, symmetric_form=spd)
+    B = B * np.array([1.0, 1e-3, 1e3])                # columns on very different scales
+    for rtol, atol in ((1e-8, 0.0), (0.0, 1e-6), (1e-6, 1e-9)):
+        X = solve(A, B, spd=spd, rtol=rtol, atol=atol)
+        tol = np.maximum(rtol * np.linalg.norm(B, axis=0), atol)
+        assert np.all(_residuals(A, X, B) <= 10 * tol)
+        exact = sla.spsolve(A.tocsc(), B)
+        # the error is bounded by the residual through the (moderate) conditioning of these systems
+        assert np.all(np.linalg.norm(X - exact, axis=0) <= 1e3 * tol)
+
+
+def test_one_column_matches_scipy_bicgstab_to_the_tolerance():
+    A, B = _system()
+    b = B[:, 0]
+    x = solve(A, b, rtol=1e-10)
+    assert x.shape == b.shape
+    ref, info = sla.bicgstab(A, b, rtol=1e-12, maxiter=10_000)
+    assert info == 0
+    assert np.linalg.norm(x - ref) <= 1e-8 * np.linalg.norm(ref)
+
+
+def test_mixed_precision_pass_is_used_for_loose_tolerances_and_still_meets_them(monkeypatch):
+    A, B = _system(n=24)
+    seen = []
+    original = solvers._matvec_rows
+    monkeypatch.setattr(solvers, "_matvec_rows", lambda M, X: seen.append(M.dtype) or original(M, X))
+    atol = 1e-4 * np.sqrt(A.shape[0]) * 0.05          # a smoothing-like tolerance: 1e-4 of an edge
+    X = solve(A, B, rtol=0.0, atol=atol, x0=B)
+    assert np.float32 in seen
+    assert np.all(_residuals(A, X, B) <= 10 * atol)
+    seen.clear()
+    X = solve(A, B, rtol=1e-12, x0=B)                 # beyond single precision: float64 only
+    assert np.float32 not in seen
+    assert np.all(_residuals(A, X, B) <= 10 * 1e-12 * np.linalg.norm(B, axis=0))
+
+
+def test_zero_columns_and_converged_starts_are_returned_unchanged():
+    A, B = _system()
+    B[:, 1] = 0.0
+    X = solve(A, B, rtol=1e-10)
+    assert np.all(X[:, 1] == 0.0)
+    x0 = sla.spsolve(A.tocsc(), B)
+    X = solve(A, B, rtol=1e-6, x0=x0)
+    np.testing.assert_array_equal(X, x0)
+
+
+def test_non_convergence_falls_back_to_a_direct_solve():
+    A, B = _system()
+    X = solve(A, B, rtol=1e-10, maxiter=1)
+    assert np.all(_residuals(A, X, B) <= 1e-8 * np.linalg.norm(B, axis=0))
+
+
+def test_non_convergence_without_a_direct_fallback_is_a_clear_error(monkeypatch):
+    A, B = _system()
+    monkeypatch.setattr(solvers, "MAX_DIRECT_ROWS", 10)
+    with pytest.raises(SolverError, match="did not converge"):
+        solve(A, B, rtol=1e-10, maxiter=1)
+
+
+def test_bad_systems_are_refused():
+    A, B = _system()
+    with pytest.raises(SolverError, match="non-finite"):
+        solve(A, np.where(np.arange(len(B))[:, None] == 3, np.nan, B))
+    Z = A.tolil()
+    Z[5, 5] = 0.0
+    with pytest.raises(SolverError, match="zero diagonal"):
+        solve(Z.tocsr(), B)
+
+
+def test_inputs_are_left_as_they_were():
+    A, B = _system()
+    x0 = B + 0.01
+    b_copy, x0_copy, data = B.copy(), x0.copy(), A.data.copy()
+    for spd in (False, True):
+        solve(A, B, rtol=1e-6, x0=x0, spd=spd)
+        solve(A, B[:, 0], rtol=1e-6, x0=x0[:, 0], spd=spd)
+    np.testing.assert_array_equal(B, b_copy)
+    np.testing.assert_array_equal(x0, x0_copy)
+    np.testing.assert_array_equal(A.data, data)
