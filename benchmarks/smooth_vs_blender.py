@@ -4,7 +4,9 @@ Meshes: A = default cube + Subdivision Surface (Simple) level 7, applied, vertic
 unit sphere (98,306 vertices, closed, all quads), as in blender_notes §4; B = the same construction
 with each cube face cut into 408 x 408 quads (998,786 vertices; dec.primitives.cube_sphere(408),
 which equals the subdivided cube for n = 2^level), made into a Blender mesh from arrays. Radial
-noise sigma 0.01 (seed 0) on both. Tools: mesh.dec_smooth (1 iteration, time step 1, default Laplacian), the Laplacian
+noise (seed 0): sigma 0.01 on A (0.78 mean edge lengths); on B first the same noise relative to its
+edges (sigma 0.01 * 128/408, the same smoothing problem at 10x the vertices), then the same absolute
+sigma 0.01 (2.6 mean edge lengths: a crumpled surface whose systems take twice the iterations). Tools: mesh.dec_smooth (1 iteration, time step 1, default Laplacian), the Laplacian
 Smooth modifier (lambda 1 and defaults) and mesh.vertices_smooth_laplacian (lambda 1). Blender tools
 run on the 1M mesh only when their 100k time, extrapolated by (n_B/n_A)^1.5, stays under 120 s.
 Prints a Markdown table and writes it to docs/bench_smooth.md.
@@ -39,8 +41,9 @@ bm = importlib.import_module(_addon.__name__ + ".operators.blender_mesh")
 dec = importlib.import_module(_addon.__name__ + ".dec")
 primitives = importlib.import_module(_addon.__name__ + ".dec.primitives")
 
-MESHES = (("A", 7), ("B", 408))   # A: subdivision level; B: quads per cube-face side
 SIGMA, SEED = 0.01, 0
+# (label, A: subdivision level / B: quads per cube-face side, radial noise sigma)
+MESHES = (("A", 7, SIGMA), ("B", 408, SIGMA * 128 / 408), ("B", 408, SIGMA))
 DEC_REPEAT_A = 3                  # median of 3 for DEC Smooth on mesh A, 1 run otherwise
 BLENDER_LIMIT_S = 120.0
 
@@ -57,7 +60,7 @@ def radial_stats(p):
     return float(r.std()), float(r.mean())
 
 
-def noisy_sphere(level):
+def noisy_sphere(level, sigma):
     bpy.ops.wm.read_homefile(use_empty=True)
     if level <= 12:                                     # a subdivision level: Blender's own modifier
         bpy.ops.mesh.primitive_cube_add()
@@ -73,7 +76,7 @@ def noisy_sphere(level):
         bpy.context.view_layer.objects.active = ob
         ob.select_set(True)
     p = bm.read_positions(ob.data)
-    r = 1.0 + SIGMA * np.random.default_rng(SEED).standard_normal((len(p), 1))
+    r = 1.0 + sigma * np.random.default_rng(SEED).standard_normal((len(p), 1))
     noisy = (p / np.linalg.norm(p, axis=1, keepdims=True) * r).astype(np.float32).astype(np.float64)
     bm.write_positions(ob.data, noisy)
     return ob, noisy
@@ -136,11 +139,13 @@ BLENDER_TOOLS = (
 
 
 def main():
-    rows, splits, first = [], [], {}
-    for label, level in MESHES:
-        t_build_mesh, (ob, noisy) = timed(lambda: noisy_sphere(level))
+    rows, splits, first, seen = [], [], {}, set()
+    for label, level, sigma in MESHES:
+        first_on_mesh = (label, level) not in seen      # Blender's tools run once per mesh
+        seen.add((label, level))
+        t_build_mesh, (ob, noisy) = timed(lambda: noisy_sphere(level, sigma))
         n = len(noisy)
-        mesh = f"{label}: {n:,} V"
+        mesh = f"{label}: {n:,} V, σ {sigma:.4g}"
         print(f"mesh {mesh} built in {t_build_mesh:.1f} s", flush=True)
         rows.append((mesh, "input (noisy)", None, None, radial_stats(noisy)))
         repeat = DEC_REPEAT_A if label == "A" else 1
@@ -149,7 +154,7 @@ def main():
                            f"{'median of 3' if repeat > 1 else '1 run'})", t_op, 1.0, stats))
         splits.append((mesh, *split, t_op))
         print(f"  DEC Smooth {t_op:.2f} s", flush=True)
-        for tool, fn in BLENDER_TOOLS:
+        for tool, fn in BLENDER_TOOLS if first_on_mesh else ():
             if label == "A":
                 seconds, stats = fn(ob, noisy)
                 first[tool] = (n, seconds)
@@ -183,7 +188,11 @@ def report(rows, splits, total):
         f"Subdivision Surface (Simple) level {MESHES[0][1]}, applied; B = the same with "
         f"{MESHES[1][1]} x {MESHES[1][1]} quads per cube face (`dec.primitives.cube_sphere`, loaded "
         f"into Blender from arrays); both normalised to the unit sphere "
-        f"(closed, all quads), radial noise σ = {SIGMA} (seed {SEED}); every tool starts from the "
+        f"(closed, all quads), radial noise of standard deviation σ (seed {SEED}): σ = {SIGMA} on A "
+        f"(0.78 mean edge lengths); on B first σ = {SIGMA} · 128/408, the same noise relative to "
+        f"its edges (the same smoothing problem at 10× the vertices), then σ = {SIGMA} "
+        f"(2.6 mean edge lengths: a crumpled surface, whose systems take twice the iterations; "
+        f"Blender's tools are listed once per mesh); every tool starts from the "
         f"same noisy positions. DEC Smooth is timed around the whole operator call in Object Mode "
         f"(read, build, solve, write; default Laplacian `{dec.smoothing.DEFAULT_LAPLACIAN}`, "
         f"preserve volume off). The Laplacian Smooth modifier is timed from `modifiers.new` to "

@@ -49,7 +49,7 @@ def _index_dtype(n):
 def _wrap_add(a, k, n):
     """(a + k) mod n for 0 <= a < n and 0 <= k < n, elementwise, in a's dtype."""
     out = a + k
-    out -= np.where(out >= n, n, 0).astype(out.dtype)
+    np.subtract(out, n, out=out, where=out >= n)
     return out
 
 

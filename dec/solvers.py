@@ -89,6 +89,16 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
     return X.T.reshape(B.shape).copy()
 
 
+#: SuperLU's pivot threshold in the fallback (a diagonal pivot is kept when at least this fraction of
+#: the column's largest entry).
+DIRECT_PIVOT_THRESHOLD = 0.1
+#: A Krylov run gives up on a system whose residual has not halved in this many iterations, and
+#: hands it to the direct fallback (typical runs halve it every 2-5 iterations; at dt = 100 on a
+#: noisy 24k sphere plateaus last up to ~100; on crumpled meshes BiCGSTAB stagnates for thousands).
+#: Above MAX_DIRECT_ROWS, where no fallback exists, the window is STALL_WITHOUT_FALLBACK.
+STALL_ITERATIONS = 100
+STALL_WITHOUT_FALLBACK = 300
+
 #: Single precision is used when the solve has to cut the residual by at most this factor ...
 MIXED_MAX_REDUCTION = 1e-5
 #: ... and it aims a little below the tolerance, as its recurrence residual drifts from float64's.
@@ -124,6 +134,23 @@ class _Live:
         return [a[mask] for a in arrays]
 
 
+class _Stall:
+    """Per live system: the residual norm at its last halving and the iteration it happened;
+    ``update`` says which systems have gone ``window`` iterations without halving it."""
+
+    def __init__(self, r_norms, n_rows):
+        self.mark, self.since = r_norms.astype(np.float64), np.zeros(len(r_norms), dtype=np.int64)
+        self.window = STALL_ITERATIONS if n_rows <= MAX_DIRECT_ROWS else STALL_WITHOUT_FALLBACK
+
+    def update(self, it, r_norms):
+        halved = r_norms <= 0.5 * self.mark
+        self.mark[halved], self.since[halved] = r_norms[halved], it
+        return it - self.since > self.window
+
+    def keep(self, mask):
+        self.mark, self.since = self.mark[mask], self.since[mask]
+
+
 def _bicgstab_rows(A, B, X, tol, maxiter, inv_diag):
     """Jacobi-preconditioned BiCGSTAB (van der Vorst 1992) on the systems A x_j = b_j, one per row of
     B (k, n), in lockstep; returns (X, converged per row). Row j stops at ||b_j - A x_j|| <= tol[j];
@@ -140,7 +167,8 @@ def _bicgstab_rows(A, B, X, tol, maxiter, inv_diag):
     V = np.zeros_like(R)
     one = np.ones(len(R), dtype=R.dtype)
     rho_old, alpha, omega = one, one, one
-    for _ in range(maxiter):
+    stall = _Stall(_row_norms(R), A.shape[0])
+    for it in range(maxiter):
         if not live.ids.size:
             break
         rho = _row_dots(R0, R)
@@ -163,14 +191,16 @@ def _bicgstab_rows(A, B, X, tol, maxiter, inv_diag):
         omega = np.divide(_row_dots(T, R), tt, out=np.zeros_like(rho), where=ok & ~early & (tt > 0))
         X += omega[:, None] * Sh
         R -= omega[:, None] * T
-        done = early | (ok & (_row_norms(R) <= tol))
-        stop = done | ~ok | (omega == 0)
+        r_norms = _row_norms(R)
+        done = early | (ok & (r_norms <= tol))
+        stop = done | ~ok | (omega == 0) | stall.update(it, r_norms)
         rho_old = rho
         if stop.any():
             out[live.ids[stop]] = X[stop]
             converged[live.ids[done]] = True
             X, R, R0, P, V, tol, rho_old, alpha, omega = live.keep(
                 ~stop, X, R, R0, P, V, tol, rho_old, alpha, omega)
+            stall.keep(~stop)
     out[live.ids] = X
     return out, converged
 
@@ -188,7 +218,8 @@ def _cg_rows(A, B, X, tol, maxiter, inv_diag):
     Z = R * inv_diag
     P = Z.copy()
     rz = _row_dots(R, Z)
-    for _ in range(maxiter):
+    stall = _Stall(_row_norms(R), A.shape[0])
+    for it in range(maxiter):
         if not live.ids.size:
             break
         Q = _matvec_rows(A, P)
@@ -197,18 +228,20 @@ def _cg_rows(A, B, X, tol, maxiter, inv_diag):
         alpha = np.divide(rz, pq, out=np.zeros_like(rz), where=ok)
         X += alpha[:, None] * P
         R -= alpha[:, None] * Q
-        done = ok & (_row_norms(R) <= tol)
+        r_norms = _row_norms(R)
+        done = ok & (r_norms <= tol)
         Z = R * inv_diag
         rz_new = _row_dots(R, Z)
         beta = np.divide(rz_new, rz, out=np.zeros_like(rz), where=ok)
         P *= beta[:, None]
         P += Z
         rz = rz_new
-        stop = done | ~ok
+        stop = done | ~ok | stall.update(it, r_norms)
         if stop.any():
             out[live.ids[stop]] = X[stop]
             converged[live.ids[done]] = True
             X, R, P, tol, rz = live.keep(~stop, X, R, P, tol, rz)
+            stall.keep(~stop)
     out[live.ids] = X
     return out, converged
 
@@ -224,8 +257,11 @@ def _direct(A, cols, rtol):
         raise SolverError(f"the iterative solver did not converge on a {n}-row system "
                           f"(try a smaller time step)")
     try:
-        lu = sla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A")
+        # threshold pivoting keeps the fill-reducing order: on a 24k-row pv_stable system of a crumpled
+        # mesh, 0.56 s and fill 16 against 57 s and fill 195 with full partial pivoting (threshold 1)
+        lu = sla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=DIRECT_PIVOT_THRESHOLD)
         x = lu.solve(cols)
+        x += lu.solve(cols - A @ x)                 # one step of iterative refinement
     except RuntimeError as exc:                   # SuperLU: "Factor is exactly singular"
         raise SolverError(f"the system is singular: {exc}") from exc
     res = max(_residual(A, x[:, k], cols[:, k]) for k in range(cols.shape[1]))

@@ -109,3 +109,19 @@ def test_inputs_are_left_as_they_were():
     np.testing.assert_array_equal(B, b_copy)
     np.testing.assert_array_equal(x0, x0_copy)
     np.testing.assert_array_equal(A.data, data)
+
+
+def test_stagnating_krylov_gives_up_after_the_stall_window_and_falls_back(monkeypatch):
+    """A skew-dominated system, on which Jacobi-BiCGSTAB stagnates: the run stops after about
+    STALL_ITERATIONS steps without halving the residual (not after maxiter), and SuperLU solves it."""
+    n, a = 2000, 20.0
+    A = sp.diags([np.full(n - 1, -a), np.ones(n), np.full(n - 1, a)], [-1, 0, 1], format="csr")
+    B = np.random.default_rng(0).standard_normal((n, 3))
+    products, direct = [], []
+    original, original_direct = solvers._matvec_rows, solvers._direct
+    monkeypatch.setattr(solvers, "_matvec_rows", lambda M, X: products.append(1) or original(M, X))
+    monkeypatch.setattr(solvers, "_direct", lambda *args: direct.append(1) or original_direct(*args))
+    X = solve(A, B, rtol=1e-10, maxiter=100_000)
+    assert direct == [1]
+    assert len(products) <= 2 * (solvers.STALL_ITERATIONS + 60)      # 2 products per BiCGSTAB step
+    assert np.all(_residuals(A, X, B) <= 1e-8 * np.linalg.norm(B, axis=0))
