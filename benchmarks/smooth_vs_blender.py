@@ -83,12 +83,17 @@ def noisy_sphere(level, sigma):
 
 
 def run_dec(ob, noisy, repeat):
-    """Median seconds of the whole operator call and of its pieces, and the result's stats."""
+    """Median seconds of the whole operator call (first call on these faces, then the call again as
+    the redo panel makes it, with the topology kept), of the first call's pieces, and the result's
+    stats (the same for both calls: tested)."""
     me, name = ob.data, dec.smoothing.DEFAULT_LAPLACIAN
     runs = []
     for _ in range(repeat):
+        bm.forget_topology()
         bm.write_positions(me, noisy)
         t_op, _ = timed(lambda: bpy.ops.mesh.dec_smooth(iterations=1, time_step=1.0))
+        bm.write_positions(me, noisy)
+        t_redo, _ = timed(lambda: bpy.ops.mesh.dec_smooth(iterations=1, time_step=1.0))
         stats = radial_stats(bm.read_positions(me))
         bm.write_positions(me, noisy)
         t_read, (p, (offsets, corners)) = timed(lambda: (bm.read_target_positions(ob), bm.read_faces(me)))
@@ -97,7 +102,7 @@ def run_dec(ob, noisy, repeat):
         t_flow, out = timed(lambda: dec.mean_curvature_flow(p, (offsets, corners), dt=1.0, iterations=1,
                                                             laplacian=name))
         t_write, _ = timed(lambda: bm.write_target_positions(ob, out))
-        runs.append((t_op, t_read, t_build, t_flow - t_build, t_write))
+        runs.append((t_op, t_redo, t_read, t_build, t_flow - t_build, t_write))
     bm.write_positions(me, noisy)
     return [statistics.median(col) for col in zip(*runs)], stats
 
@@ -147,13 +152,16 @@ def main():
         n = len(noisy)
         mesh = f"{label}: {n:,} V, σ {sigma:.4g}"
         print(f"mesh {mesh} built in {t_build_mesh:.1f} s", flush=True)
-        rows.append((mesh, "input (noisy)", None, None, radial_stats(noisy)))
+        rows.append((mesh, "input (noisy)", None, None, None, radial_stats(noisy)))
         repeat = DEC_REPEAT_A if label == "A" else 1
-        (t_op, *split), stats = run_dec(ob, noisy, repeat)
-        rows.append((mesh, f"**DEC Smooth** (`mesh.dec_smooth`, 1 iteration, time step 1; "
-                           f"{'median of 3' if repeat > 1 else '1 run'})", t_op, 1.0, stats))
+        (t_op, t_redo, *split), stats = run_dec(ob, noisy, repeat)
+        runs = 'median of 3' if repeat > 1 else '1 run'
+        rows.append((mesh, f"**DEC Smooth** (`mesh.dec_smooth`, 1 iteration, time step 1; first call "
+                           f"on these faces; {runs})", t_op, 1.0, None, stats))
+        rows.append((mesh, f"DEC Smooth again on the same faces (redo panel: topology kept; {runs})",
+                     t_redo, None, 1.0, stats))
         splits.append((mesh, *split, t_op))
-        print(f"  DEC Smooth {t_op:.2f} s", flush=True)
+        print(f"  DEC Smooth {t_op:.2f} s, redo {t_redo:.2f} s", flush=True)
         for tool, fn in BLENDER_TOOLS if first_on_mesh else ():
             if label == "A":
                 seconds, stats = fn(ob, noisy)
@@ -162,10 +170,10 @@ def main():
                 n_a, t_a = first[tool]
                 guess = t_a * (n / n_a) ** 1.5
                 if guess >= BLENDER_LIMIT_S:
-                    rows.append((mesh, tool, f"skipped (extrapolated ~{guess:,.0f} s)", None, None))
+                    rows.append((mesh, tool, f"skipped (extrapolated ~{guess:,.0f} s)", None, None, None))
                     continue
                 seconds, stats = fn(ob, noisy)
-            rows.append((mesh, tool, seconds, seconds / t_op, stats))
+            rows.append((mesh, tool, seconds, seconds / t_op, seconds / t_redo, stats))
             print(f"  {tool}: {seconds:.2f} s", flush=True)
 
     total = time.perf_counter() - START
@@ -198,17 +206,19 @@ def report(rows, splits, total):
         f"preserve volume off). The Laplacian Smooth modifier is timed from `modifiers.new` to "
         f"`evaluated_depsgraph_get()` plus reading the evaluated positions; "
         f"`mesh.vertices_smooth_laplacian` around the op call only (entering Edit Mode not "
-        f"included). Ratio = Blender tool time / DEC Smooth time. Radial RMS is the RMS of the "
+        f"included). Ratio = Blender tool time / DEC Smooth time, for DEC Smooth's first call on the "
+        f"faces (everything built) and for a repeated call (the redo panel's case: the add-on keeps "
+        f"the validated topology, `dec.TopologyCache`). Radial RMS is the RMS of the "
         f"vertex radius about its mean. On mesh B the Blender tools run only when their mesh-A "
         f"time × (n_B/n_A)^1.5 is under {BLENDER_LIMIT_S:.0f} s. Median of {DEC_REPEAT_A} runs "
         f"for DEC Smooth on mesh A, one run otherwise. Whole benchmark run: {total:.0f} s.",
         "",
-        "| mesh | tool / settings | time (s) | ratio | radial RMS | mean radius |",
-        "|---|---|---|---|---|---|",
+        "| mesh | tool / settings | time (s) | ratio to first call | ratio to redo | radial RMS | mean radius |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for mesh, tool, seconds, ratio, stats in rows:
+    for mesh, tool, seconds, ratio, ratio_redo, stats in rows:
         rms, radius = stats or (None, None)
-        lines.append(f"| {mesh} | {tool} | {num(seconds, '.3g')} | {num(ratio, '.3g')} "
+        lines.append(f"| {mesh} | {tool} | {num(seconds, '.3g')} | {num(ratio, '.3g')} | {num(ratio_redo, '.3g')} "
                      f"| {num(rms, '.5f')} | {num(radius, '.5f')} |")
     lines += [
         "",

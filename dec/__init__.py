@@ -14,11 +14,12 @@ from .smoothing import SmoothingError, enclosed_volume, mean_curvature_flow, rou
 from . import curvature, curves  # curvature measures; curves and their flows
 from .hodge_decomposition import HodgeDecomposition, harmonic_basis, hodge_decomposition
 from .advection import AdvectionWarning, advect
+from .topology_cache import TopologyCache
 
 __all__ = ["PolyMesh", "MeshError", "FaceGroup", "DEC", "deRham0", "deRham1", "deRham2",
            "flat", "sharp", "wedge", "wedge_matrix", "face_star1_blocks", "side_vectors",
            "LAPLACIANS", "laplacian_report", "format_report_rows", "SolverError", "SmoothingError",
            "mean_curvature_flow", "roughness",
            "enclosed_volume", "hodge_decomposition", "harmonic_basis", "HodgeDecomposition",
-           "advect", "AdvectionWarning",
+           "advect", "AdvectionWarning", "TopologyCache",
            "curvature", "curves"]

@@ -227,6 +227,7 @@ class PolyMesh:
         self.corner_next = nxt
         self._build_edges()
         self._build_groups()
+        self._topology = {}                 # topology-only caches, shared by with_vertices copies
         self._check_areas()
 
     def _build_edges(self):
@@ -489,21 +490,31 @@ class PolyMesh:
         """hbar, the mean edge length: the length unit of scale-free parameters (e.g. smoothing dt)."""
         return float(self.edge_lengths.mean())
 
-    @cached_property
+    @property
     def twin_stencil(self):
-        """Index maps of the rows that join each side to its twin (topology only; dec.assembly.TwinStencil)."""
-        from .assembly import TwinStencil
-        return TwinStencil(self)
+        """Index maps of the rows that join each side to its twin (topology only; dec.assembly.TwinStencil),
+        built once and shared by every mesh of this topology (``with_vertices``)."""
+        st = self._topology.get("twin_stencil")
+        if st is None:
+            from .assembly import TwinStencil
+            st = self._topology["twin_stencil"] = TwinStencil(self)
+        return st
+
+    def topology(self):
+        """A mesh sharing this one's topology and its topology caches (twin stencil, boundary), with
+        these vertices and none of the geometry computed from them."""
+        new = PolyMesh.__new__(PolyMesh)
+        for k in ("vertex_ids", "n_input_vertices", "face_offsets", "face_vertices", "face_degree",
+                  "corner_face", "corner_next", "edges", "corner_edge", "corner_sign", "edge_face_count",
+                  "corner_twin", "groups", "_topology", "vertices", "boundary_edges", "boundary_vertices",
+                  "vertex_components"):
+            if k in self.__dict__:
+                setattr(new, k, self.__dict__[k])
+        return new
 
     def with_vertices(self, vertices):
         """Same topology, new positions (no re-validation of topology; areas are re-checked)."""
-        new = PolyMesh.__new__(PolyMesh)
-        for k in ("vertex_ids", "n_input_vertices", "face_offsets", "face_vertices", "face_degree",
-                  "corner_face", "corner_next", "edges", "corner_edge", "corner_sign",
-                  "edge_face_count", "corner_twin", "groups", "boundary_edges", "boundary_vertices", "vertex_components", "twin_stencil"):
-            if k in ("boundary_edges", "boundary_vertices", "vertex_components", "twin_stencil") and k not in self.__dict__:
-                continue
-            setattr(new, k, getattr(self, k))
+        new = self.topology()
         v = _as_vertices(vertices)
         if v.shape != self.vertices.shape:
             raise MeshError(f"expected {self.vertices.shape} vertex array, got {v.shape}")

@@ -256,18 +256,22 @@ def _direct(A, cols, rtol):
     if n > MAX_DIRECT_ROWS:
         raise SolverError(f"the iterative solver did not converge on a {n}-row system "
                           f"(try a smaller time step)")
-    try:
-        # threshold pivoting keeps the fill-reducing order: on a 24k-row pv_stable system of a crumpled
-        # mesh, 0.56 s and fill 16 against 57 s and fill 195 with full partial pivoting (threshold 1)
-        lu = sla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=DIRECT_PIVOT_THRESHOLD)
-        x = lu.solve(cols)
-        x += lu.solve(cols - A @ x)                 # one step of iterative refinement
-    except RuntimeError as exc:                   # SuperLU: "Factor is exactly singular"
-        raise SolverError(f"the system is singular: {exc}") from exc
-    res = max(_residual(A, x[:, k], cols[:, k]) for k in range(cols.shape[1]))
-    if not np.isfinite(x).all() or res > 1e3 * rtol:
-        raise SolverError(f"the system is singular or ill-conditioned (relative residual {res:.1e})")
-    return x
+    # threshold pivoting keeps the fill-reducing order: on a 24k-row pv_stable system of a crumpled
+    # mesh, 0.56 s and fill 16 against 57 s and fill 195 with partial pivoting (threshold 1), which is
+    # the second try when the first is singular or inaccurate
+    for threshold in (DIRECT_PIVOT_THRESHOLD, 1.0):
+        try:
+            lu = sla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=threshold)
+            x = lu.solve(cols)
+            x += lu.solve(cols - A @ x)             # one step of iterative refinement
+        except RuntimeError as exc:               # SuperLU: "Factor is exactly singular"
+            if threshold == 1.0:
+                raise SolverError(f"the system is singular: {exc}") from exc
+            continue
+        res = max(_residual(A, x[:, k], cols[:, k]) for k in range(cols.shape[1]))
+        if np.isfinite(x).all() and res <= 1e3 * rtol:
+            return x
+    raise SolverError(f"the system is singular or ill-conditioned (relative residual {res:.1e})")
 
 
 def spd_factorization(A, *, rtol=DEFAULT_RTOL, max_direct_rows=MAX_SPD_DIRECT_ROWS):

@@ -2,7 +2,7 @@
 
 import bpy
 
-from . import advect, curvature, curve_smooth, hodge, laplacian_report, smooth
+from . import advect, blender_mesh, curvature, curve_smooth, hodge, laplacian_report, smooth
 
 classes = (smooth.MESH_OT_dec_smooth, laplacian_report.MESH_OT_dec_laplacian_report,
            curvature.MESH_OT_dec_curvature, curve_smooth.CURVE_OT_dec_smooth,
@@ -16,8 +16,18 @@ def register():
     curvature.MESH_OT_dec_curvature.define_properties()
     for cls in classes:
         bpy.utils.register_class(cls)
+    bpy.app.handlers.load_pre.append(_forget_topology)
 
 
 def unregister():
+    if _forget_topology in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_forget_topology)
+    blender_mesh.forget_topology()
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)
+
+
+@bpy.app.handlers.persistent
+def _forget_topology(*_args):
+    """A file is about to load: the kept topologies belong to meshes that are going away."""
+    blender_mesh.forget_topology()

@@ -354,8 +354,8 @@ class AdvectionBake:
             raise BakeError(f"the modifier '{arrows.name}' is not a Geometry Nodes modifier; rename it "
                             f"(or turn Arrows off)")
         try:
-            self.mesh = mesh = dec.PolyMesh.from_csr(blender_mesh.read_positions(me),
-                                                     *blender_mesh.read_faces(me), drop_unused=True)
+            self.mesh = mesh = blender_mesh.polymesh(blender_mesh.read_positions(me),
+                                                            blender_mesh.read_faces(me))
         except dec.MeshError as exc:
             hint = MESH_ERROR_HINTS.get(exc.kind)
             hint = hint.replace("DEC Smooth", "Lie advection") if hint else ""

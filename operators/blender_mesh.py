@@ -24,6 +24,11 @@ positions are updated only when the edited key is the reference key.
 
 import numpy as np
 
+from .. import dec
+
+#: The add-on's one dec.TopologyCache (see :func:`polymesh`).
+_TOPOLOGY = dec.TopologyCache()
+
 # ---------------------------------------------------------------------------------------- reading
 
 
@@ -44,6 +49,20 @@ def read_faces(me):
     offsets = np.empty(len(me.polygons), dtype=np.int32)
     me.polygons.foreach_get("loop_start", offsets)
     return offsets, _read_int_attribute(me, ".corner_vert", len(me.loops))
+
+
+def polymesh(positions, faces):
+    """The dec.PolyMesh of ``positions`` on ``faces`` (the pair :func:`read_faces` returns), unused
+    vertices dropped, validated as ``dec.PolyMesh.from_csr`` does. Goes through the add-on's one
+    dec.TopologyCache: an operator run again on unchanged faces (every redo-panel change, a second
+    click, another object with the same faces) reuses their topology. :func:`forget_topology` empties
+    it (on unregister and when a file is loaded)."""
+    return _TOPOLOGY.mesh(positions, *faces)
+
+
+def forget_topology():
+    """Drop every topology kept by :func:`polymesh` (its memory: ~250 bytes per face corner)."""
+    _TOPOLOGY.clear()
 
 
 def read_edges(me):

@@ -192,8 +192,7 @@ them as attributes, with a diverging colour map for the viewport and the Gauss-B
         clash = blender_mesh.attribute_name_clash(ob, outputs)
         if clash:
             raise ValueError(clash)                              # before anything is written
-        mesh = dec.PolyMesh.from_csr(blender_mesh.read_target_positions(ob), *blender_mesh.read_faces(me),
-                                     drop_unused=True)
+        mesh = blender_mesh.polymesh(blender_mesh.read_target_positions(ob), blender_mesh.read_faces(me))
         short = zero_length_edge(mesh)
         if short:               # the corner angles there are 0/0: the angle defect would be noise
             raise ValueError(f"{short}, so the corner angles there are undefined. {MERGE_HINT}")

@@ -317,8 +317,7 @@ parts, written as attributes dec_exact, dec_coexact, dec_harmonic and optionally
         mesh = None
         try:
             try:
-                mesh = dec.PolyMesh.from_csr(blender_mesh.read_positions(me), *blender_mesh.read_faces(me),
-                                             drop_unused=True)
+                mesh = blender_mesh.polymesh(blender_mesh.read_positions(me), blender_mesh.read_faces(me))
                 wm.progress_update(1)
                 omega, label, normal = self._omega(ob, mesh)
                 wm.progress_update(2)

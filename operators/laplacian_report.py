@@ -69,8 +69,7 @@ positive weights, definiteness, spurious null modes) on the active mesh and writ
             self.report({'ERROR'}, f"{ob.name}: {clash}; nothing was changed")
             return {'CANCELLED'}
         try:
-            mesh = dec.PolyMesh.from_csr(blender_mesh.read_positions(me), *blender_mesh.read_faces(me),
-                                         drop_unused=True)
+            mesh = blender_mesh.polymesh(blender_mesh.read_positions(me), blender_mesh.read_faces(me))
             rep = dec.laplacian_report(mesh, self.laplacian)
             mode = dec.laplacians.spurious_null_mode(mesh, self.laplacian) if self.store_null_mode else None
         except dec.MeshError as exc:

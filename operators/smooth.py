@@ -290,7 +290,7 @@ In Edit Mode only the selected vertices move"""
             for index, job in enumerate(jobs):
                 done_before = index * self.iterations
                 try:
-                    job.mesh = dec.PolyMesh.from_csr(job.positions, *job.faces, drop_unused=True)
+                    job.mesh = blender_mesh.polymesh(job.positions, job.faces)
                     if not self._check_movable(job):
                         continue
                     preserve_volume = self.preserve_volume

@@ -210,6 +210,33 @@ def test_smooths_a_real_mesh_like_the_core_and_touches_nothing_else(bpy, bm, cor
     assert "DEC Smooth: 1 object, 188 vertices, 3 iterations" in out
 
 
+def test_redo_reuses_the_topology_and_gives_the_same_result(bpy, bm, core):
+    """The redo panel re-runs the operator on the same faces: the second run takes the kept topology
+    (dec.TopologyCache) and stores the same positions as the first; new faces or a loaded file
+    start afresh."""
+    ob = import_obj(bpy, "spot_control_mesh.obj")
+    noisy = add_noise(bm, ob, 0.1)
+    cache = bm._TOPOLOGY
+    cache.clear()
+    hits = cache.hits
+    assert bpy.ops.mesh.dec_smooth(time_step=2.0) == {'FINISHED'}
+    first = bm.read_positions(ob.data)
+    bm.write_positions(ob.data, noisy)
+    assert bpy.ops.mesh.dec_smooth(time_step=2.0) == {'FINISHED'}
+    assert cache.hits == hits + 1
+    np.testing.assert_array_equal(bm.read_positions(ob.data), first)
+    np.testing.assert_allclose(first, expected_flow(bm, core, ob, positions=noisy, dt=2.0), rtol=0, atol=1e-6)
+    bm.write_positions(ob.data, noisy)
+    bpy.ops.object.mode_set(mode='EDIT')                      # new faces: subdivide everything
+    bpy.ops.mesh.select_all(action='SELECT')
+    bpy.ops.mesh.subdivide()
+    bpy.ops.object.mode_set(mode='OBJECT')
+    assert bpy.ops.mesh.dec_smooth() == {'FINISHED'}
+    assert cache.hits == hits + 1 and len(cache) == 2
+    bpy.ops.wm.read_homefile(use_empty=True)                  # loading a file forgets them
+    assert len(cache) == 0
+
+
 def test_roughness_falls_back_to_the_clean_level(bpy, bm, core):
     ob = import_obj(bpy, "hexaSphere.obj")                  # 1,760 vertices, hexagons and pentagons
     clean = mesh_roughness(bm, core, ob)
