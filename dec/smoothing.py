@@ -135,7 +135,8 @@ def mean_curvature_flow(vertices, faces, *, dt, iterations=1, laplacian=DEFAULT_
                 raise SmoothingError(f"iteration {it + 1}: the flow degenerated ({exc})") from exc
             L, M = entry(current, **(params or {}))
         try:
-            v = _step(L, M, v, tau, fi, bi, entry.symmetric, tol * mesh.mean_edge_length)
+            v = _step(L, M, v, tau, fi, bi, entry.symmetric, tol * mesh.mean_edge_length,
+                      consume=rebuild or it == iterations - 1)
         except SolverError as exc:
             raise SmoothingError(f"iteration {it + 1}: {exc}") from exc
         if preserve_volume:
@@ -148,7 +149,9 @@ def mean_curvature_flow(vertices, faces, *, dt, iterations=1, laplacian=DEFAULT_
     return out
 
 
-def _step(L, M, v, tau, fi, bi, symmetric, accuracy):
+def _step(L, M, v, tau, fi, bi, symmetric, accuracy, consume=False):
+    """One backward-Euler step; ``consume``: L is not needed afterwards, and its arrays may become the
+    system's (no copy of the largest matrix: 250 MB of fresh memory at 1M vertices)."""
     L = sp.csr_matrix(L)
     mass = M.diagonal()
     K = sp.diags(mass) @ L if symmetric else L               # stiffness S = M L, or L itself
@@ -157,7 +160,10 @@ def _step(L, M, v, tau, fi, bi, symmetric, accuracy):
         K_f = K[fi]
         A, K_fb = K_f[:, fi], K_f[:, bi]
         A.data *= tau
-    else:                                                    # nothing fixed: no slicing copies
+    elif consume or symmetric:                               # nothing fixed and K is ours: in place
+        A, K_fb = K, None
+        A.data *= tau
+    else:
         A, K_fb = K * tau, None
     A = _add_to_diagonal(A.tocsr(), diag)                    # diag + tau K_ff
     rhs = diag[:, None] * v[fi]
