@@ -311,7 +311,14 @@ class PolyMesh:
 
     def _build_groups(self):
         groups = []
-        for n in np.unique(self.face_degree):
+        degrees = np.unique(self.face_degree)
+        if len(degrees) == 1:               # one degree (e.g. all quads): views of the corner arrays
+            n, m = int(degrees[0]), self.n_faces
+            corners = np.arange(m * n).reshape(m, n)
+            self.groups = [FaceGroup(n, np.arange(m), self.face_vertices.reshape(m, n),
+                                     self.corner_edge.reshape(m, n), self.corner_sign.reshape(m, n), corners)]
+            return
+        for n in degrees:
             faces = np.flatnonzero(self.face_degree == n)
             corners = self.face_offsets[faces][:, None] + np.arange(n)[None, :]
             groups.append(FaceGroup(int(n), faces, self.face_vertices[corners],
@@ -437,6 +444,8 @@ class PolyMesh:
         return e, b
 
     def _per_group(self, k, width):
+        if len(self.groups) == 1:           # faces in group order already
+            return self._group_geometry[0][k]
         out = np.empty((self.n_faces, width))
         for g, geo in zip(self.groups, self._group_geometry):
             out[g.faces] = geo[k]

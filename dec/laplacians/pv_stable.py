@@ -18,12 +18,15 @@ lam_jump = 0.5, chosen by measurement (docs/laplacians.md): on a noisy UV sphere
 dt = 0.5 removes 65 % of the roughness (PV 6 %, AW11 λ=1 62 %), and the interior error of Delta_0 on
 regular 64^2 grids is 2.8e-3 on quads (PV 5.5e-3) and 7e-7 on triangles (PV 4.1e-3).
 
-Assembly (one sparse product, no sums of large matrices): L = P Q with the stacked factors
-    Q = [-Z ; sqrt(lam_jump W) J ; B]   (faces, interior edges, corners)
-    P = [S2 | M0^-1 (sqrt(lam_jump W) J)^T | M0^-1 E_corner]
+Assembly (one sparse product, no sums of large matrices): L = M0^-1 P' Q with the stacked factors
+    Q  = [-Z ; sqrt(lam_jump W) J ; B]   (faces, interior edges, corners)
+    P' = [M0 S2 | (sqrt(lam_jump W) J)^T | E_corner]
 where row c = (f, i) of B is row i of the face block lam_hg D_f^T C_f C_f^T D_f on f's vertices and
-E_corner puts corner c on its vertex, so P Q = -S2 Z + M0^-1 (lam_jump J^T W J + lam_hg S_hg). The
-rows of Z and J are written by TwinStencil (dec/assembly.py) straight into CSR without a sort.
+E_corner puts corner c on its vertex, so M0^-1 P' Q = -S2 Z + M0^-1 (lam_jump J^T W J + lam_hg S_hg).
+The rows of Z and J are written by TwinStencil (dec/assembly.py) straight into CSR without a sort;
+P'^T is Q-shaped (its edge rows are Q's), so both factors come as CSR rows and the product is taken
+as Q^T P'^T (measured at 1M vertices: 0.6 s for scipy's transposition of P'^T in the product,
+against 1.5 s for a cached P pattern plus 0.9 s per build to fill it).
 """
 import numpy as np
 import scipy.sparse as sp
@@ -70,45 +73,35 @@ def _jump_corner_values(mesh):
 
 
 class _StackedPattern:
-    """The topology-only part of L = P Q: Q's CSR pattern [face rows | interior-edge rows | corner
-    rows] and P's CSR pattern (column k of P belongs to row k of Q), with what it takes to fill P's
-    data in row order from the vertex areas and Q's edge rows. Cached on the mesh's TwinStencil."""
+    """The topology-only part of L = M0^-1 P' Q (P' = M0 P): Q's CSR pattern [face rows |
+    interior-edge rows | corner rows] and the CSR pattern of P'^T, whose row k is column k of P':
+    1/n_f on f's vertices for face rows, Q's own row for edge rows (P' holds J^T W^1/2 where Q holds
+    W^1/2 J), 1 on the corner's vertex for corner rows. Cached on the mesh's TwinStencil."""
 
     def __init__(self, mesh, with_jump):
         st = mesh.twin_stencil
         fv, off = mesh.face_vertices, mesh.face_offsets
+        idx = st.edge_cols.dtype
         e_ptr = st.edge_indptr if with_jump else np.zeros(1, dtype=np.int64)
-        e_cols = st.edge_cols if with_jump else np.zeros(0, dtype=st.edge_cols.dtype)
+        e_cols = st.edge_cols if with_jump else np.zeros(0, dtype=idx)
         nf_nnz, ne_nnz = st.face_indptr[-1], e_ptr[-1]
         self.n_rows = mesh.n_faces + len(e_ptr) - 1 + mesh.n_corners
         self.face_part = slice(0, nf_nnz)
         self.edge_part = slice(nf_nnz, nf_nnz + ne_nnz)
         self.corner_part = slice(nf_nnz + ne_nnz, nf_nnz + ne_nnz + st.group_start[-1])
-        self.q_indptr = np.concatenate([st.face_indptr, nf_nnz + e_ptr[1:], nf_nnz + ne_nnz + st.cv_row_ptr[1:]])
-        if self.q_indptr[-1] >= np.iinfo(np.int32).max:
-            self.q_indptr = self.q_indptr.astype(np.int64)
+        self.q_indptr = _compact(np.concatenate([st.face_indptr, nf_nnz + e_ptr[1:],
+                                                 nf_nnz + ne_nnz + st.cv_row_ptr[1:]]))
         # the stencil keeps [face | edge | corner-vertex] columns in one buffer: Q shares it
         self.q_indices = st.stacked_cols if with_jump else np.concatenate([st.face_cols, st.cv_vertex])
-        # P by columns: S2 on faces (f's vertices), M0^-1 J^T on edges (the edge row's columns),
-        # M0^-1 on corners (the corner's vertex, corners in layout order)
-        self.corner_vertex = fv[st.cv_row_corner].astype(e_cols.dtype)
-        p_ptr = np.concatenate([off, off[-1] + e_ptr[1:], off[-1] + ne_nnz + np.arange(1, mesh.n_corners + 1)])
-        p_ptr = p_ptr.astype(e_cols.dtype) if p_ptr[-1] < np.iinfo(np.int32).max else p_ptr
-        p_rows = np.concatenate([fv.astype(e_cols.dtype), e_cols, self.corner_vertex])
-        order = sp.csc_matrix((np.arange(len(p_rows), dtype=e_cols.dtype), p_rows, p_ptr),
-                              shape=(mesh.n_vertices, self.n_rows)).tocsr()
-        self.p_indptr, self.p_indices = order.indptr, order.indices
-        src = order.data                                             # CSR entry -> column-order entry
-        # CSR data = (1/A_v per row) / code: code = n_f on face entries, 1 elsewhere; edge entries are
-        # then multiplied by their Q value (the entries of sqrt(lam W) J)
-        self.p_row_counts = np.diff(order.indptr)
-        code = np.ones(len(src), dtype=np.int16 if mesh.face_degree.max() < 2 ** 15 else np.int32)
-        face = src < off[-1]
-        code[face] = mesh.face_degree[mesh.corner_face[src[face]]]
-        self.p_code = code
-        edge = np.flatnonzero((src >= off[-1]) & (src < off[-1] + ne_nnz))
-        idx = e_cols.dtype
-        self.p_edge_pos, self.p_edge_src = edge.astype(idx), (src[edge] - off[-1]).astype(idx)
+        nc = mesh.n_corners
+        self.pt_face_part, self.pt_edge_part = slice(0, nc), slice(nc, nc + ne_nnz)
+        self.pt_corner_part = slice(nc + ne_nnz, 2 * nc + ne_nnz)
+        self.pt_indptr = _compact(np.concatenate([off, nc + e_ptr[1:], nc + ne_nnz + np.arange(1, nc + 1)]))
+        self.pt_indices = np.concatenate([fv.astype(idx), e_cols, fv[st.cv_row_corner].astype(idx)])
+
+
+def _compact(indptr):
+    return indptr.astype(np.int32) if indptr[-1] < np.iinfo(np.int32).max else indptr.astype(np.int64)
 
 
 def _stacked_pattern(mesh, with_jump):
@@ -135,9 +128,18 @@ def pv_stable_laplacian(mesh, lam_hg=1.0, lam_jump=0.5):
     for g in mesh.groups:
         for sl in chunks(len(g.faces)):
             b[st.group_slice(g, sl)] = (lam_hg * _hourglass_blocks(mesh, g, sl)).ravel()   # row i = corner (f, i)
-    p = np.repeat(inv_area, pat.p_row_counts)
-    p /= pat.p_code
-    p[pat.p_edge_pos] *= q[pat.edge_part][pat.p_edge_src]
-    Q = sp.csr_matrix((q, pat.q_indices, pat.q_indptr), shape=(pat.n_rows, mesh.n_vertices))
-    P = sp.csr_matrix((p, pat.p_indices, pat.p_indptr), shape=(mesh.n_vertices, pat.n_rows))
-    return P @ Q, lumped_mass(mesh)
+    pt = np.empty(len(pat.pt_indices))
+    np.take(1.0 / mesh.face_degree, mesh.corner_face, out=pt[pat.pt_face_part])
+    pt[pat.pt_edge_part] = q[pat.edge_part]
+    pt[pat.pt_corner_part] = 1.0
+    nv = mesh.n_vertices
+    # (P' Q)^T = Q^T P'^T, with Q^T and P'^T read off the CSR arrays of Q and P'^T as they are; P'^T
+    # (the smaller factor) is transposed once, its CSR data freed before the product, and the CSC
+    # result is P' Q in CSR
+    Pt = sp.csr_matrix((pt, pat.pt_indices, pat.pt_indptr), shape=(pat.n_rows, nv)).tocsc()
+    del pt
+    Lt = sp.csc_matrix((q, pat.q_indices, pat.q_indptr), shape=(nv, pat.n_rows)) @ Pt
+    del q, Pt
+    L = sp.csr_matrix((Lt.data, Lt.indices, Lt.indptr), shape=(nv, nv))
+    L.data *= np.repeat(inv_area, np.diff(L.indptr))
+    return L, lumped_mass(mesh)
