@@ -8,6 +8,8 @@ against 0.013 s to rewrite it), and small ones are recycled by the allocator.
 import numpy as np
 import scipy.sparse as sp
 
+from . import parallel
+
 CHUNK = 1 << 15
 
 
@@ -15,6 +17,12 @@ def chunks(n, size=CHUNK):
     """Slices covering range(n) in steps of ``size``."""
     for start in range(0, n, size):
         yield slice(start, min(start + size, n))
+
+
+def for_chunks(n, body, size=CHUNK):
+    """``body(sl)`` for every slice of :func:`chunks`, on dec.parallel's threads: the bodies must
+    write disjoint outputs and read nothing that another computes."""
+    parallel.run_all(*(lambda sl=sl: body(sl) for sl in chunks(n, size)))
 
 
 class COOBuffer:

@@ -12,7 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .assembly import chunks
+from .assembly import chunks, for_chunks
 
 
 class MeshError(ValueError):
@@ -426,7 +426,8 @@ class PolyMesh:
             m, n = len(g.faces), g.n
             E, B = np.empty((m, n, 3)), np.empty((m, n, 3))
             c, a = np.empty((m, 3)), np.empty((m, 3))
-            for sl in chunks(m):
+
+            def body(sl, g=g, E=E, B=B, c=c, a=a):
                 x = self.vertices[g.verts[sl]]                         # (k, n, 3)
                 c[sl] = x.mean(axis=1)                                 # c_f
                 p = x - c[sl, None, :]
@@ -435,6 +436,7 @@ class PolyMesh:
                 np.subtract(q, p, out=E[sl])                           # E_f
                 np.add(p, q, out=B[sl])
                 B[sl] *= 0.5                                           # Bbar_f = b_f - c_f
+            for_chunks(m, body)
             out.append((E, B, c, a))
         return out
 

@@ -30,6 +30,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
+from . import parallel
+
 DEFAULT_RTOL = 1e-10
 MAX_DIRECT_ROWS = 400_000      # above this SuperLU fill-in makes a factorisation too slow or too big
 MAX_SPD_DIRECT_ROWS = 1_000_000   # symmetric mode (MMD on A^T + A, no pivoting) scales further: 4 s at 400k
@@ -65,23 +67,24 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
     tol = np.maximum(rtol * norms, atol)
     X[norms == 0] = 0.0
     krylov = _cg_rows if spd else _bicgstab_rows
-    R = rows - _matvec_rows(A, X)
+    product = _Product(A)
+    R = rows - _matvec_rows(product, X)
     r_norms = _row_norms(R)
     short = r_norms > tol
     if short.any() and np.all(tol[short] >= MIXED_MAX_REDUCTION * r_norms[short]):
         # on unit residuals, so that the float32 run is the same for a scaled copy of the problem
         scale = r_norms[short][:, None]
-        A32 = sp.csr_matrix((A.data.astype(np.float32), A.indices, A.indptr), shape=A.shape)
+        A32 = _Product(sp.csr_matrix((A.data.astype(np.float32), A.indices, A.indptr), shape=A.shape))
         D, _ = krylov(A32, (R[short] / scale).astype(np.float32), np.zeros(R[short].shape, np.float32),
                       (SINGLE_SAFETY * tol[short] / scale[:, 0]).astype(np.float32), maxiter,
                       (1.0 / diag).astype(np.float32))
         X[short] += scale * D
-        R[short] = rows[short] - _matvec_rows(A, X[short])
+        R[short] = rows[short] - _matvec_rows(product, X[short])
         short = _row_norms(R) > tol
     if short.any():
-        X[short], _ = krylov(A, rows[short], X[short], tol[short], maxiter, 1.0 / diag)
+        X[short], _ = krylov(product, rows[short], X[short], tol[short], maxiter, 1.0 / diag)
         # the recurrences' residuals can drift from the true ones: check those
-        R[short] = rows[short] - _matvec_rows(A, X[short])
+        R[short] = rows[short] - _matvec_rows(product, X[short])
     good = np.isfinite(X).all(axis=1) & (_row_norms(R) <= 10 * tol)
     failed = np.flatnonzero(~good & (norms > 0))
     if failed.size:
@@ -105,13 +108,50 @@ MIXED_MAX_REDUCTION = 1e-5
 SINGLE_SAFETY = 0.5
 
 
-def _matvec_rows(A, X):
-    """A x for every row x of the (k, n) array X (k single products: scipy's multi-vector product
-    is no faster per vector, measured)."""
-    out = np.empty_like(X)
-    for j in range(len(X)):
-        out[j] = A @ X[j]
-    return out
+#: Mat-vecs of at least this many stored entries are split by rows over dec.parallel's threads
+#: (scipy's sparse product releases the GIL): one backward-Euler solve of pv_stable (3 columns)
+#: takes 0.13 s instead of 0.18 s at 98k rows and 2.1 s instead of 3.3 s at 1M on the 2-core test
+#: machine; below ~10^5 entries the threads' overhead outweighs the gain.
+PARALLEL_MIN_NNZ = 200_000
+
+
+class _Product:
+    """x -> A x for the rows of a (k, n) array, with A's rows split into one block of equal
+    nonzero count per thread (zero-copy views of A's CSR arrays) when A is large enough to gain."""
+
+    def __init__(self, A):
+        self.A, self.dtype, self.shape = A, A.dtype, A.shape
+        self.parts = []
+        threads = parallel.THREADS
+        if threads > 1 and A.nnz >= PARALLEL_MIN_NNZ:
+            cuts = np.searchsorted(A.indptr, np.linspace(0, A.nnz, threads + 1)[1:-1])
+            bounds = [0, *sorted(set(int(c) for c in cuts) - {0, A.shape[0]}), A.shape[0]]
+            for a, b in zip(bounds[:-1], bounds[1:]):
+                lo, hi = A.indptr[a], A.indptr[b]
+                block = sp.csr_matrix((A.data[lo:hi], A.indices[lo:hi], A.indptr[a:b + 1] - lo),
+                                      shape=(b - a, A.shape[1]))
+                self.parts.append((slice(a, b), block))
+
+    def __call__(self, X):
+        out = np.empty((len(X), self.shape[0]), dtype=np.result_type(self.dtype, X.dtype))
+        if len(self.parts) < 2:
+            for j in range(len(X)):
+                out[j] = self.A @ X[j]
+            return out
+
+        def block_product(part):
+            rows, block = part
+            for j in range(len(X)):
+                out[j, rows] = block @ X[j]
+
+        parallel.map_all(block_product, self.parts)
+        return out
+
+
+def _matvec_rows(product, X):
+    """A x for every row x of the (k, n) array X, ``product`` a :class:`_Product` of A (k single
+    products: scipy's multi-vector product is no faster per vector, measured)."""
+    return product(X)
 
 
 def _row_norms(X):

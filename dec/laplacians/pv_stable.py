@@ -31,6 +31,7 @@ against 1.5 s for a cached P pattern plus 0.9 s per build to fill it).
 import numpy as np
 import scipy.sparse as sp
 
+from .. import parallel
 from ..operators import minus_z_rows
 from ..assembly import chunks
 from .base import coboundary, lumped_mass, register
@@ -121,13 +122,23 @@ def pv_stable_laplacian(mesh, lam_hg=1.0, lam_jump=0.5):
     pat = _stacked_pattern(mesh, lam_jump != 0)
     inv_area = 1.0 / mesh.vertex_areas
     q = np.empty(len(pat.q_indices))
-    minus_z_rows(mesh, out=q[pat.face_part])
-    if lam_jump:
+
+    def jump_rows():
         st.edge_rows(np.sqrt(lam_jump) * _jump_corner_values(mesh), out=q[pat.edge_part])
-    b = q[pat.corner_part]
-    for g in mesh.groups:
-        for sl in chunks(len(g.faces)):
-            b[st.group_slice(g, sl)] = (lam_hg * _hourglass_blocks(mesh, g, sl)).ravel()   # row i = corner (f, i)
+
+    def hourglass_rows():
+        b = q[pat.corner_part]
+        for g in mesh.groups:
+            for sl in chunks(len(g.faces)):
+                b[st.group_slice(g, sl)] = (lam_hg * _hourglass_blocks(mesh, g, sl)).ravel()   # row i = corner (f, i)
+
+    # the three blocks of Q are independent: side by side on dec.parallel's threads, once the
+    # geometry they share is computed (cached properties must not be built from two threads)
+    for name in ("_group_geometry", "face_areas", "face_normals", "vertex_areas", "edge_vectors",
+                 "edge_lengths"):
+        getattr(mesh, name)
+    parallel.run_all(jump_rows if lam_jump else (lambda: None), hourglass_rows,
+                     lambda: minus_z_rows(mesh, out=q[pat.face_part]))
     pt = np.empty(len(pat.pt_indices))
     np.take(1.0 / mesh.face_degree, mesh.corner_face, out=pt[pat.pt_face_part])
     pt[pat.pt_edge_part] = q[pat.edge_part]
