@@ -13,13 +13,14 @@ from . import parallel
 CHUNK = 1 << 15
 
 
-def chunks(n, size=CHUNK):
-    """Slices covering range(n) in steps of ``size``."""
+def chunks(n, size=None):
+    """Slices covering range(n) in steps of ``size`` (default CHUNK)."""
+    size = size or CHUNK
     for start in range(0, n, size):
         yield slice(start, min(start + size, n))
 
 
-def for_chunks(n, body, size=CHUNK):
+def for_chunks(n, body, size=None):
     """``body(sl)`` for every slice of :func:`chunks`, on dec.parallel's threads: the bodies must
     write disjoint outputs and read nothing that another computes."""
     parallel.run_all(*(lambda sl=sl: body(sl) for sl in chunks(n, size)))
@@ -108,8 +109,6 @@ class TwinStencil:
             n = g.n
             self.cv_start[g.corners] = (base + (np.arange(len(g.faces), dtype=pos) * (n * n))[:, None]
                                         + np.arange(0, n * n, n, dtype=pos))
-        self.cv_row_corner = np.concatenate([g.corners.ravel() for g in mesh.groups]).astype(pos)
-        self.cv_row_ptr = np.append(self.cv_start[self.cv_row_corner], self.group_start[-1])
         loc = np.arange(nc, dtype=pos)
         loc -= off[cf]
         n_c = deg[cf]
@@ -118,40 +117,15 @@ class TwinStencil:
         t = np.where(inner, twin, 0).astype(pos)
         n_t = deg[cf[t]]
         loc_t, start_t = loc[t], self.cv_start[t]
-        # the twin's slots j and j + 1; own slots i and i + 1
-        self.twin_slot0 = start_t + loc_t
-        self.twin_slot1 = _wrap_add(loc_t, 1, n_t)
-        self.twin_slot1 += start_t
-        self.own_slot = self.cv_start + loc
-        self.own_slot_next = _wrap_add(loc, 1, n_c)
-        self.own_slot_next += self.cv_start
         # outer segments: n_t - 2 slots of the twin per inner corner, in corner order
         outer_len = np.where(inner, n_t - 2, 0).astype(pos)
         outer_start = np.cumsum(outer_len, dtype=pos)
         outer_start -= outer_len
         n_outer = int(outer_start[-1] + outer_len[-1]) if nc else 0
-        self.outer_src = np.empty(n_outer, dtype=pos)
-        outer_vertex = np.empty(n_outer, dtype=idx)
         # face rows: [own n_f slots (corner layout) | outer segments of the face's corners]
         face_outer = np.bincount(cf, weights=outer_len, minlength=mesh.n_faces).astype(pos)
         self.face_indptr = np.zeros(mesh.n_faces + 1, dtype=pos)
         np.cumsum(deg + face_outer, out=self.face_indptr[1:])
-        row_start = self.face_indptr[cf]
-        self.face_own_pos = row_start + loc
-        self.face_outer_pos = np.empty(n_outer, dtype=pos)
-        # the outer segment of corner c starts after f's own slots and the segments of f's earlier corners
-        seg_base = row_start
-        seg_base += n_c
-        seg_base += outer_start
-        seg_base -= outer_start[off[cf]]
-        for m, sel in _by_offset(outer_len):
-            ts = t[sel]
-            kk = _wrap_add(loc_t[sel], m + 2, n_t[sel])                       # (j + m + 2) mod n_t
-            o = outer_start[sel] + m
-            self.outer_src[o] = start_t[sel] + kk
-            outer_vertex[o] = fv[off[cf[ts]] + kk]
-            self.face_outer_pos[o] = seg_base[sel] + m
-        del seg_base, row_start, loc_t, start_t
         # edge rows: one per interior edge, from its first corner c < twin(c): [n_f own | outer]
         first = np.flatnonzero(inner & (np.arange(nc) < twin)).astype(pos)
         self.edge_row_corner, self.edge_row_edge = first, mesh.corner_edge[first]
@@ -165,32 +139,67 @@ class TwinStencil:
         self.face_cols = self.stacked_cols[:n_face]
         self.edge_cols = self.stacked_cols[n_face:n_face + n_edge]
         self.cv_vertex = self.stacked_cols[n_face + n_edge:]
-        for g in mesh.groups:
-            n = g.n
-            self.cv_vertex[self.group_slice(g)] = np.broadcast_to(
-                g.verts.astype(idx)[:, None, :], (len(g.faces), n, n)).ravel()
-        self.face_cols[self.face_own_pos] = fv
-        self.face_cols[self.face_outer_pos] = outer_vertex
-        n_own = int(nf_first.sum(dtype=np.int64))
-        self.edge_own_src = np.empty(n_own, dtype=pos)
-        self.edge_own_pos = np.empty(n_own, dtype=pos)
-        own_start = np.cumsum(nf_first, dtype=pos)
-        own_start -= nf_first
-        for k, sel in _by_offset(nf_first):
-            self.edge_own_src[own_start[sel] + k] = self.cv_start[first[sel]] + k
-            self.edge_own_pos[own_start[sel] + k] = self.edge_indptr[sel] + k
-        n_eo = int(no_first.sum(dtype=np.int64))
-        src = np.empty(n_eo, dtype=pos)
-        self.edge_outer_pos = np.empty(n_eo, dtype=pos)
-        eo_start = np.cumsum(no_first, dtype=pos)
-        eo_start -= no_first
-        for k, sel in _by_offset(no_first):
-            src[eo_start[sel] + k] = outer_start[first[sel]] + k
-            self.edge_outer_pos[eo_start[sel] + k] = self.edge_indptr[sel] + nf_first[sel] + k
+        outer_vertex = np.empty(n_outer, dtype=idx)
+
+        # three independent parts, side by side on dec.parallel's threads (each writes its own arrays)
+        def twin_slots():
+            # the twin's slots j and j + 1; own slots i and i + 1
+            self.twin_slot0 = start_t + loc_t
+            self.twin_slot1 = _wrap_add(loc_t, 1, n_t)
+            self.twin_slot1 += start_t
+            self.own_slot = self.cv_start + loc
+            self.own_slot_next = _wrap_add(loc, 1, n_c)
+            self.own_slot_next += self.cv_start
+
+        def face_rows():
+            self.outer_src = np.empty(n_outer, dtype=pos)
+            row_start = self.face_indptr[cf]
+            self.face_own_pos = row_start + loc
+            self.face_outer_pos = np.empty(n_outer, dtype=pos)
+            # corner c's outer segment starts after f's own slots and the segments of f's earlier corners
+            seg_base = row_start
+            seg_base += n_c
+            seg_base += outer_start
+            seg_base -= outer_start[off[cf]]
+            for m, sel in _by_offset(outer_len):
+                kk = _wrap_add(loc_t[sel], m + 2, n_t[sel])                   # (j + m + 2) mod n_t
+                o = outer_start[sel] + m
+                self.outer_src[o] = start_t[sel] + kk
+                outer_vertex[o] = fv[off[cf[t[sel]]] + kk]
+                self.face_outer_pos[o] = seg_base[sel] + m
+            self.face_cols[self.face_own_pos] = fv
+            self.face_cols[self.face_outer_pos] = outer_vertex
+
+        def edge_rows_and_corner_rows():
+            self.cv_row_corner = np.concatenate([g.corners.ravel() for g in mesh.groups]).astype(pos)
+            self.cv_row_ptr = np.append(self.cv_start[self.cv_row_corner], self.group_start[-1])
+            for g in mesh.groups:
+                n = g.n
+                self.cv_vertex[self.group_slice(g)] = np.broadcast_to(
+                    g.verts.astype(idx)[:, None, :], (len(g.faces), n, n)).ravel()
+            n_own = int(nf_first.sum(dtype=np.int64))
+            self.edge_own_src = np.empty(n_own, dtype=pos)
+            self.edge_own_pos = np.empty(n_own, dtype=pos)
+            own_start = np.cumsum(nf_first, dtype=pos)
+            own_start -= nf_first
+            for k, sel in _by_offset(nf_first):
+                self.edge_own_src[own_start[sel] + k] = self.cv_start[first[sel]] + k
+                self.edge_own_pos[own_start[sel] + k] = self.edge_indptr[sel] + k
+            n_eo = int(no_first.sum(dtype=np.int64))
+            self._edge_outer = np.empty(n_eo, dtype=pos)                         # outer slot index
+            self.edge_outer_pos = np.empty(n_eo, dtype=pos)
+            eo_start = np.cumsum(no_first, dtype=pos)
+            eo_start -= no_first
+            for k, sel in _by_offset(no_first):
+                self._edge_outer[eo_start[sel] + k] = outer_start[first[sel]] + k
+                self.edge_outer_pos[eo_start[sel] + k] = self.edge_indptr[sel] + nf_first[sel] + k
+            self.edge_cols[self.edge_own_pos] = self.cv_vertex[self.edge_own_src]
+            self._edge_base = self.edge_indptr[:-1] - self.cv_start[first]   # own slot s of row r: base[r] + s
+
+        parallel.run_all(face_rows, edge_rows_and_corner_rows, twin_slots)
+        src = self.__dict__.pop("_edge_outer")
         self.edge_outer_src = self.outer_src[src]
-        self.edge_cols[self.edge_own_pos] = self.cv_vertex[self.edge_own_src]
         self.edge_cols[self.edge_outer_pos] = outer_vertex[src]
-        self._edge_base = self.edge_indptr[:-1] - self.cv_start[first]   # own slot s of row r: base[r] + s
         self.cache = {}                                  # patterns built on top of this one, by their users
 
     def group_slice(self, g, sl=slice(None)):

@@ -14,6 +14,8 @@ import numpy as np
 
 from .assembly import chunks, for_chunks
 
+EDGE_CHUNK = 1 << 17           # per-edge work is light: larger chunks than the per-face ones
+
 
 class MeshError(ValueError):
     """Invalid mesh input; the message names the offending vertex, edge or face.
@@ -343,7 +345,28 @@ class PolyMesh:
         sq = np.empty(self.n_faces)
         for g, (e, _, _, _) in zip(self.groups, self._group_geometry):
             sq[g.faces] = np.einsum("fid,fid->f", e, e)
-        bad = np.flatnonzero(self.face_areas <= 1e-12 * sq)
+        self._raise_zero_area(np.flatnonzero(self.face_areas <= 1e-12 * sq))
+
+    def check_vertices(self, vertices):
+        """Raise the MeshError that ``with_vertices(vertices)`` would (shape, non-finite, zero-area
+        faces), without keeping any geometry: the same arithmetic, in chunks, so the same faces fail."""
+        v = _as_vertices(vertices)
+        if v.shape != self.vertices.shape:
+            raise MeshError(f"expected {self.vertices.shape} vertex array, got {v.shape}")
+        bad = np.zeros(self.n_faces, dtype=bool)
+        for g in self.groups:
+            def body(sl, g=g):
+                x = v[g.verts[sl]]
+                p = x - x.mean(axis=1)[:, None, :]
+                q = cyclic_shift(p)
+                a = 0.5 * _cross(p, q).sum(axis=1)
+                e = q - p
+                bad[g.faces[sl]] = (np.sqrt(np.einsum("fd,fd->f", a, a))
+                                    <= 1e-12 * np.einsum("fid,fid->f", e, e))
+            for_chunks(len(g.faces), body)
+        self._raise_zero_area(np.flatnonzero(bad))
+
+    def _raise_zero_area(self, bad):
         if bad.size:
             f = int(bad[0])
             raise MeshError(f"face {f} has zero area (degenerate or collinear vertices "
@@ -484,12 +507,24 @@ class PolyMesh:
     @cached_property
     def edge_vectors(self):
         """x_b - x_a for e = [a -> b], (nE, 3)."""
-        return self.vertices[self.edges[:, 1]] - self.vertices[self.edges[:, 0]]
+        v, e = self.vertices, self.edges
+        out = np.empty((len(e), 3))
+
+        def body(sl):
+            np.subtract(v[e[sl, 1]], v[e[sl, 0]], out=out[sl])
+        for_chunks(len(e), body, size=EDGE_CHUNK)
+        return out
 
     @cached_property
     def edge_lengths(self):
         """|e|, (nE,)."""
-        return np.linalg.norm(self.edge_vectors, axis=1)
+        ev = self.edge_vectors
+        out = np.empty(len(ev))
+
+        def body(sl):
+            out[sl] = np.linalg.norm(ev[sl], axis=1)
+        for_chunks(len(ev), body, size=EDGE_CHUNK)
+        return out
 
     @cached_property
     def edge_midpoints(self):

@@ -379,7 +379,7 @@ In Edit Mode only the selected vertices move"""
             raise dec.SmoothingError(f"the result is {size_out / size_in:.3g} times as large as the "
                                      f"input: the flow was unstable at this Time Step")
         try:
-            mesh.with_vertices(new.astype(np.float32).astype(np.float64))
+            mesh.check_vertices(new.astype(np.float32).astype(np.float64))
         except dec.MeshError as exc:
             raise dec.SmoothingError(f"the flow shrank the mesh too far: stored in Blender's single "
                                      f"precision, {exc}") from exc

@@ -124,3 +124,25 @@ def test_error_kinds(faces, kind):
     with pytest.raises(dec.MeshError) as info:
         dec.PolyMesh(SQ, faces, drop_unused=True)
     assert info.value.kind == kind
+
+
+def test_check_vertices_refuses_exactly_what_with_vertices_refuses():
+    m = P.cube_sphere(6)
+    rng = np.random.default_rng(3)
+    good = m.vertices * (1 + 0.05 * rng.standard_normal((m.n_vertices, 1)))
+    m.check_vertices(good)                                   # no error
+    bad = good.copy()
+    for f in (9, 4):
+        face = m.face(f)
+        bad[face] = bad[face[0]]                             # faces 4 and 9 collapse to points
+    nan = good.copy()
+    nan[7, 1] = np.nan
+    messages = []
+    for positions in (bad, nan, good[:-1]):
+        with pytest.raises(dec.MeshError) as expected:
+            m.with_vertices(positions)
+        with pytest.raises(dec.MeshError) as got:
+            m.check_vertices(positions)
+        assert str(got.value) == str(expected.value) and got.value.kind == expected.value.kind
+        messages.append(str(got.value))
+    assert messages[0].startswith("face 4 has zero area") and "2 such faces" in messages[0]

@@ -3,8 +3,9 @@ cross to the workers; nested use runs serially instead of deadlocking."""
 import numpy as np
 import pytest
 
+import dec.mesh
 import dec.parallel as parallel
-from dec import primitives
+from dec import PolyMesh, primitives
 from dec.laplacians import LAPLACIANS
 from dec.solvers import solve
 
@@ -16,22 +17,35 @@ def threads(monkeypatch):
     return set_threads
 
 
-def test_laplacian_and_solve_are_the_same_serial_and_threaded(threads, monkeypatch):
+@pytest.mark.parametrize("kind", ["quads", "mixed polygons"])
+def test_laplacian_and_solve_are_the_same_serial_and_threaded(threads, monkeypatch, kind):
     import dec.solvers as solvers
-    monkeypatch.setattr(solvers, "PARALLEL_MIN_NNZ", 1)     # split even this small system
-    m = primitives.cube_sphere(12)
-    m = m.with_vertices(m.vertices * (1 + 0.02 * np.random.default_rng(0).standard_normal((m.n_vertices, 1))))
+    import dec.assembly as assembly
+    monkeypatch.setattr(solvers, "PARALLEL_MIN_NNZ", 1)     # split even these small systems
+    monkeypatch.setattr(assembly, "CHUNK", 64)               # and cut the faces into many chunks
+    monkeypatch.setattr(dec.mesh, "EDGE_CHUNK", 64)
+    m = primitives.cube_sphere(12) if kind == "quads" else primitives.polygon_torus(12, 9, jitter=0.1)
+    rng = np.random.default_rng(0)
+    p = m.vertices * (1 + 0.02 * rng.standard_normal((m.n_vertices, 1)))
     out = {}
     for n in (1, 2, 3):
         threads(n)
-        mesh = m.with_vertices(m.vertices)                 # fresh geometry, built under n threads
-        L, _ = LAPLACIANS["pv_stable"](mesh)
+        mesh = PolyMesh.from_csr(p, m.face_offsets, m.face_vertices)    # topology, stencil, geometry
+        L, _ = LAPLACIANS["pv_stable"](mesh)                            # all built under n threads
         A = (L * mesh.mean_edge_length ** 2).tocsr()
         A.setdiag(A.diagonal() + 1.0)
-        out[n] = (L.toarray(), solve(A, mesh.vertices, rtol=1e-10, x0=mesh.vertices))
+        st = mesh.twin_stencil
+        out[n] = (L.toarray(), solve(A, mesh.vertices, rtol=1e-10, x0=mesh.vertices),
+                  {k: v for k, v in vars(st).items() if isinstance(v, np.ndarray)},
+                  mesh.edge_lengths, mesh.face_vector_areas)
     for n in (2, 3):
         np.testing.assert_array_equal(out[n][0], out[1][0])
         np.testing.assert_array_equal(out[n][1], out[1][1])
+        assert out[n][2].keys() == out[1][2].keys()
+        for k in out[1][2]:
+            np.testing.assert_array_equal(out[n][2][k], out[1][2][k], err_msg=k)
+        np.testing.assert_array_equal(out[n][3], out[1][3])
+        np.testing.assert_array_equal(out[n][4], out[1][4])
 
 
 def test_errstate_exceptions_and_nesting(threads):
