@@ -154,6 +154,26 @@ def _matvec_rows(product, X):
     return product(X)
 
 
+#: Elementwise Krylov updates of at least this many rows run in column blocks on the threads
+#: (identical results: no reduction is split).
+PARALLEL_MIN_ROWS = 100_000
+
+
+def _column_blocks(n):
+    """Column ranges of the (k, n) Krylov state for its elementwise updates, one per thread."""
+    if parallel.THREADS < 2 or n < PARALLEL_MIN_ROWS:
+        return [slice(0, n)]
+    cuts = np.linspace(0, n, parallel.THREADS + 1).astype(int)
+    return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:])]
+
+
+def _each(blocks, body):
+    if len(blocks) == 1:
+        body(blocks[0])
+    else:
+        parallel.map_all(body, blocks)
+
+
 def _row_norms(X):
     return np.sqrt(np.einsum("ij,ij->i", X, X))
 
@@ -208,29 +228,42 @@ def _bicgstab_rows(A, B, X, tol, maxiter, inv_diag):
     one = np.ones(len(R), dtype=R.dtype)
     rho_old, alpha, omega = one, one, one
     stall = _Stall(_row_norms(R), A.shape[0])
+    blocks = _column_blocks(B.shape[1])
     for it in range(maxiter):
         if not live.ids.size:
             break
         rho = _row_dots(R0, R)
         ok = rho != 0
         beta = np.divide(rho * alpha, rho_old * omega, out=np.zeros_like(rho), where=ok)[:, None]
-        P -= omega[:, None] * V                       # p = r + beta (p - omega v)
-        P *= beta
-        P += R
-        Ph = P * inv_diag
+        Ph, Sh = np.empty_like(P), np.empty_like(P)
+
+        def search_direction(sl, om=omega[:, None]):
+            p = P[:, sl]
+            p -= om * V[:, sl]                        # p = r + beta (p - omega v)
+            p *= beta
+            p += R[:, sl]
+            np.multiply(p, inv_diag[sl], out=Ph[:, sl])
+        _each(blocks, search_direction)
         V = _matvec_rows(A, Ph)
         rv = _row_dots(R0, V)
         ok &= rv != 0
         alpha = np.divide(rho, rv, out=np.zeros_like(rho), where=ok)
-        R -= alpha[:, None] * V                       # s = r - alpha v, in R's buffer
-        X += alpha[:, None] * Ph
+
+        def half_step(sl, a=alpha[:, None]):
+            r = R[:, sl]
+            r -= a * V[:, sl]                         # s = r - alpha v, in R's buffer
+            X[:, sl] += a * Ph[:, sl]
+            np.multiply(r, inv_diag[sl], out=Sh[:, sl])
+        _each(blocks, half_step)
         early = ok & (_row_norms(R) <= tol)
-        Sh = R * inv_diag
         T = _matvec_rows(A, Sh)
         tt = _row_dots(T, T)
         omega = np.divide(_row_dots(T, R), tt, out=np.zeros_like(rho), where=ok & ~early & (tt > 0))
-        X += omega[:, None] * Sh
-        R -= omega[:, None] * T
+
+        def full_step(sl, om=omega[:, None]):
+            X[:, sl] += om * Sh[:, sl]
+            R[:, sl] -= om * T[:, sl]
+        _each(blocks, full_step)
         r_norms = _row_norms(R)
         done = early | (ok & (r_norms <= tol))
         stop = done | ~ok | (omega == 0) | stall.update(it, r_norms)
