@@ -96,7 +96,7 @@ def cfl_time_step(mesh, X_flat):
     u = np.linalg.norm(DEC(mesh).sharp(X_flat), axis=1)
     side = np.empty(mesh.n_faces)
     for g in mesh.groups:
-        side[g.faces] = np.linalg.norm(mesh.side_geometry(g)[0], axis=2).min(axis=1)
+        side[g.faces] = np.linalg.norm(mesh.side_edges(g), axis=2).min(axis=1)
     with np.errstate(divide="ignore"):
         t = side / u
     return float(t.min()) if np.isfinite(t).any() else math.inf

@@ -102,7 +102,7 @@ def _corner_angles(mesh, angles):
     once = np.empty(mesh.n_faces, dtype=bool)
     normals = mesh.face_normals
     for g in mesh.groups:
-        E, _ = mesh.side_geometry(g)                     # E_i = x_{i+1} - x_i, (m, n, 3)
+        E = mesh.side_edges(g)                          # E_i = x_{i+1} - x_i, (m, n, 3)
         a, b = E, -cyclic_shift(E, -1)                   # to next, to previous
         n = normals[g.faces][:, None, :]
         cr = _cross(a, b)

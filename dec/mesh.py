@@ -343,7 +343,7 @@ class PolyMesh:
     def _check_areas(self):
         # zero area relative to the face's own size: |a_f| <= 1e-12 * sum_i |E_i|^2 (scale-free)
         sq = np.empty(self.n_faces)
-        for g, (e, _, _, _) in zip(self.groups, self._group_geometry):
+        for g, (e, _, _) in zip(self.groups, self._group_geometry):
             sq[g.faces] = np.einsum("fid,fid->f", e, e)
         self._raise_zero_area(np.flatnonzero(self.face_areas <= 1e-12 * sq))
 
@@ -442,31 +442,49 @@ class PolyMesh:
     # ------------------------------------------------------------------ geometry (spec §1), cached
     @cached_property
     def _group_geometry(self):
-        """Per degree group: (E, Bbar, c, a) = side vectors, centred side midpoints, centroids and vector
-        areas (spec §1), computed once, in chunks of faces to keep temporaries small."""
+        """Per degree group: (E, c, a) = side vectors, centroids and vector areas (spec §1), computed
+        once, in chunks of faces on the threads (dec.parallel)."""
         out = []
         for g in self.groups:
             m, n = len(g.faces), g.n
-            E, B = np.empty((m, n, 3)), np.empty((m, n, 3))
+            E = np.empty((m, n, 3))
             c, a = np.empty((m, 3)), np.empty((m, 3))
 
-            def body(sl, g=g, E=E, B=B, c=c, a=a):
+            def body(sl, g=g, E=E, c=c, a=a):
                 x = self.vertices[g.verts[sl]]                         # (k, n, 3)
                 c[sl] = x.mean(axis=1)                                 # c_f
                 p = x - c[sl, None, :]
                 q = cyclic_shift(p)                                    # x_{i+1} - c_f
                 a[sl] = 0.5 * _cross(p, q).sum(axis=1)                 # a_f = 1/2 sum (x_i - c) x (x_{i+1} - c)
                 np.subtract(q, p, out=E[sl])                           # E_f
-                np.add(p, q, out=B[sl])
-                B[sl] *= 0.5                                           # Bbar_f = b_f - c_f
             for_chunks(m, body)
-            out.append((E, B, c, a))
+            out.append((E, c, a))
         return out
+
+    @cached_property
+    def _group_midpoints(self):
+        """Per degree group: Bbar = b - c_f, the side midpoints about the centroid, (m, n, 3) (spec §1);
+        apart from _group_geometry as only some operators need it (the 1-form inner products)."""
+        out = []
+        for g, (_, c, _) in zip(self.groups, self._group_geometry):
+            B = np.empty((len(g.faces), g.n, 3))
+
+            def body(sl, g=g, B=B, c=c):
+                p = self.vertices[g.verts[sl]] - c[sl, None, :]
+                np.add(p, cyclic_shift(p), out=B[sl])
+                B[sl] *= 0.5
+            for_chunks(len(g.faces), body)
+            out.append(B)
+        return out
+
+    def side_edges(self, g):
+        """E of group g, (m, n, 3): E_{f,i} = x_{i+1} - x_i (spec §1)."""
+        return self._group_geometry[self.groups.index(g)][0]
 
     def side_geometry(self, g):
         """(E, Bbar) of group g, both (m, n, 3): E_{f,i} = x_{i+1} - x_i, Bbar_{f,i} = b_{f,i} - c_f (spec §1)."""
-        e, b, _, _ = self._group_geometry[self.groups.index(g)]
-        return e, b
+        k = self.groups.index(g)
+        return self._group_geometry[k][0], self._group_midpoints[k]
 
     def _per_group(self, k, width):
         if len(self.groups) == 1:           # faces in group order already
@@ -479,12 +497,12 @@ class PolyMesh:
     @cached_property
     def face_centroids(self):
         """Vertex centroid c_f = (1/n) sum_i x_{v_i} (spec §1), (nF, 3)."""
-        return self._per_group(2, 3)
+        return self._per_group(1, 3)
 
     @cached_property
     def face_vector_areas(self):
         """Vector area a_f = 1/2 sum_i x_i x x_{i+1} (spec §1), computed about c_f for accuracy, (nF, 3)."""
-        return self._per_group(3, 3)
+        return self._per_group(2, 3)
 
     @cached_property
     def face_areas(self):

@@ -180,7 +180,7 @@ def minus_z_rows(mesh, out=None):
     r_all = np.empty(st.group_start[-1])
     for g in mesh.groups:
         n = g.n
-        e, _ = mesh.side_geometry(g)
+        e = mesh.side_edges(g)
         for sl in chunks(len(g.faces)):
             x = mesh.vertices[g.verts[sl]]
             dx = cyclic_shift(x, 1) - cyclic_shift(x, -1)                           # x_{k+1} - x_{k-1}

@@ -5,7 +5,7 @@ import scipy.sparse as sp
 
 def projected_side_vectors(mesh, g, sl=slice(None)):
     """Side vectors Ebar_f of the polygon projected onto the plane ⟂ a_f (spec §9.1), (m, n, 3)."""
-    e = mesh.side_geometry(g)[0][sl]
+    e = mesh.side_edges(g)[sl]
     n = mesh.face_normals[g.faces[sl]]
     return e - np.einsum("fid,fd->fi", e, n)[:, :, None] * n[:, None, :]
 
@@ -64,7 +64,7 @@ def face_gradients(mesh, g, sl=slice(None)):
 
     Exact (and in-plane) for linear functions on planar faces. ``sl`` selects a chunk of faces.
     """
-    e = mesh.side_geometry(g)[0][sl]
+    e = mesh.side_edges(g)[sl]
     n = mesh.face_normals[g.faces[sl]]
     area = mesh.face_areas[g.faces[sl]]
     ntE = np.matmul(cross_matrix(n), e.transpose(0, 2, 1))              # (m, 3, n)
