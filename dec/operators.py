@@ -165,19 +165,20 @@ def _degree(k, lo, hi):
     return k
 
 
-def minus_z_rows(mesh, out=None):
+def minus_z_rows(mesh, out=None, work=None):
     """-Z = -d1 S1 d0 as CSR arrays (data, indices, indptr), F x V (spec §3.3, §5).
 
     With C_f = K_f D_f, C_f[i, k] = <E_i, x_{k+1} - x_{k-1}> / (2|f|) (the star of the face-local
     gradient), consistent orientation gives Z[f] = sum_{sides h of f} r_h - r_twin(h), where
     r_h = (1/m_e) C_f[i, :] on the vertices of f for side h = (f, i). So row f of -Z is
     -sum_h r_h on f's vertices plus r_t of every twin side t on the neighbour's vertices
-    (TwinStencil.face_rows; boundary sides have no twin). ``out``: the array to write the data into.
+    (TwinStencil.face_rows; boundary sides have no twin). ``out``: the array to write the data into;
+    ``work``: a scratch array of the corner-vertex layout's size to use (its values are overwritten).
     """
     st = mesh.twin_stencil
     w = 1.0 / mesh.edge_face_count
     own = np.empty(mesh.n_corners)
-    r_all = np.empty(st.group_start[-1])
+    r_all = np.empty(st.group_start[-1]) if work is None else work
     for g in mesh.groups:
         n = g.n
         e = mesh.side_edges(g)

@@ -49,7 +49,7 @@ def _hourglass_blocks(mesh, g, sl):
     return out
 
 
-def _jump_corner_values(mesh):
+def _jump_corner_values(mesh, scale=1.0):
     """Per corner (f, i) on interior edge e, s sqrt(w_e) <nu_e, G_f[:, k]> on f's vertices k (corner-vertex
     layout of TwinStencil; zero on boundary sides), s = +1 for the edge's first corner, -1 for its twin:
     the two corners of e sum to row e of W^1/2 J."""
@@ -59,7 +59,7 @@ def _jump_corner_values(mesh):
     nu = np.cross(t, nsum)
     nu /= np.maximum(np.linalg.norm(nu, axis=1), 1e-300)[:, None]
     area_sum = np.bincount(mesh.corner_edge, weights=mesh.face_areas[mesh.corner_face], minlength=mesh.n_edges)
-    sqrt_w = np.sqrt(0.5 * area_sum * (mesh.edge_face_count == 2))
+    sqrt_w = scale * np.sqrt(0.5 * area_sum * (mesh.edge_face_count == 2))
     twin_all = mesh.corner_twin
     vals = np.empty(st.group_start[-1])
     for g in mesh.groups:
@@ -124,21 +124,22 @@ def pv_stable_laplacian(mesh, lam_hg=1.0, lam_jump=0.5):
     q = np.empty(len(pat.q_indices))
 
     def jump_rows():
-        st.edge_rows(np.sqrt(lam_jump) * _jump_corner_values(mesh), out=q[pat.edge_part])
+        st.edge_rows(_jump_corner_values(mesh, np.sqrt(lam_jump)), out=q[pat.edge_part])
 
-    def hourglass_rows():
+    def z_and_hourglass_rows():
         b = q[pat.corner_part]
+        minus_z_rows(mesh, out=q[pat.face_part], work=b)             # b: scratch until overwritten
         for g in mesh.groups:
             for sl in chunks(len(g.faces)):
                 b[st.group_slice(g, sl)] = (lam_hg * _hourglass_blocks(mesh, g, sl)).ravel()   # row i = corner (f, i)
 
-    # the three blocks of Q are independent: side by side on dec.parallel's threads, once the
-    # geometry they share is computed (cached properties must not be built from two threads)
+    # the blocks of Q are independent: jump rows beside -Z and hourglass rows (the latter two share
+    # the corner block's memory, -Z's scratch first) on dec.parallel's threads, once the geometry
+    # they share is computed (cached properties must not be built from two threads)
     for name in ("_group_geometry", "face_areas", "face_normals", "vertex_areas", "edge_vectors",
                  "edge_lengths"):
         getattr(mesh, name)
-    parallel.run_all(jump_rows if lam_jump else (lambda: None), hourglass_rows,
-                     lambda: minus_z_rows(mesh, out=q[pat.face_part]))
+    parallel.run_all(jump_rows if lam_jump else (lambda: None), z_and_hourglass_rows)
     pt = np.empty(len(pat.pt_indices))
     np.take(1.0 / mesh.face_degree, mesh.corner_face, out=pt[pat.pt_face_part])
     pt[pat.pt_edge_part] = q[pat.edge_part]
