@@ -44,7 +44,8 @@ primitives = importlib.import_module(_addon.__name__ + ".dec.primitives")
 SIGMA, SEED = 0.01, 0
 # (label, A: subdivision level / B: quads per cube-face side, radial noise sigma)
 MESHES = (("A", 7, SIGMA), ("B", 408, SIGMA * 128 / 408), ("B", 408, SIGMA))
-DEC_REPEAT_A = 3                  # median of 3 for DEC Smooth on mesh A, 1 run otherwise
+# DEC Smooth runs per mesh (median reported, fastest in brackets): the VM's timings vary by ±20 %
+DEC_REPEAT = {"A": 5, "B": 3}
 BLENDER_LIMIT_S = 120.0
 
 
@@ -104,7 +105,8 @@ def run_dec(ob, noisy, repeat):
         t_write, _ = timed(lambda: bm.write_target_positions(ob, out))
         runs.append((t_op, t_redo, t_read, t_build, t_flow - t_build, t_write))
     bm.write_positions(me, noisy)
-    return [statistics.median(col) for col in zip(*runs)], stats
+    best = (min(r[0] for r in runs), min(r[1] for r in runs))
+    return [statistics.median(col) for col in zip(*runs)], best, stats
 
 
 def run_modifier(ob, noisy, **settings):
@@ -143,6 +145,11 @@ BLENDER_TOOLS = (
 )
 
 
+def _timing(median, best, repeat):
+    """A time cell: the median, and the fastest run when there were several."""
+    return median if repeat == 1 else f"{median:.3g} (fastest {best:.3g})"
+
+
 def main():
     rows, splits, first, seen = [], [], {}, set()
     for label, level, sigma in MESHES:
@@ -153,13 +160,13 @@ def main():
         mesh = f"{label}: {n:,} V, σ {sigma:.4g}"
         print(f"mesh {mesh} built in {t_build_mesh:.1f} s", flush=True)
         rows.append((mesh, "input (noisy)", None, None, None, radial_stats(noisy)))
-        repeat = DEC_REPEAT_A if label == "A" else 1
-        (t_op, t_redo, *split), stats = run_dec(ob, noisy, repeat)
-        runs = 'median of 3' if repeat > 1 else '1 run'
+        repeat = DEC_REPEAT[label] if first_on_mesh else 1
+        (t_op, t_redo, *split), (best_op, best_redo), stats = run_dec(ob, noisy, repeat)
+        runs = f"median of {repeat}" if repeat > 1 else "1 run"
         rows.append((mesh, f"**DEC Smooth** (`mesh.dec_smooth`, 1 iteration, time step 1; first call "
-                           f"on these faces; {runs})", t_op, 1.0, None, stats))
+                           f"on these faces; {runs})", _timing(t_op, best_op, repeat), 1.0, None, stats))
         rows.append((mesh, f"DEC Smooth again on the same faces (redo panel: topology kept; {runs})",
-                     t_redo, None, 1.0, stats))
+                     _timing(t_redo, best_redo, repeat), None, 1.0, stats))
         splits.append((mesh, *split, t_op))
         print(f"  DEC Smooth {t_op:.2f} s, redo {t_redo:.2f} s", flush=True)
         for tool, fn in BLENDER_TOOLS if first_on_mesh else ():
@@ -210,8 +217,9 @@ def report(rows, splits, total):
         f"faces (everything built) and for a repeated call (the redo panel's case: the add-on keeps "
         f"the validated topology, `dec.TopologyCache`). Radial RMS is the RMS of the "
         f"vertex radius about its mean. On mesh B the Blender tools run only when their mesh-A "
-        f"time × (n_B/n_A)^1.5 is under {BLENDER_LIMIT_S:.0f} s. Median of {DEC_REPEAT_A} runs "
-        f"for DEC Smooth on mesh A, one run otherwise. Whole benchmark run: {total:.0f} s.",
+        f"time × (n_B/n_A)^1.5 is under {BLENDER_LIMIT_S:.0f} s. DEC Smooth: median of "
+        f"{DEC_REPEAT['A']} runs on A and {DEC_REPEAT['B']} on B (at its first noise level; the "
+        f"fastest run in brackets), ratios from the medians; Blender's tools: one run each. Whole benchmark run: {total:.0f} s.",
         "",
         "| mesh | tool / settings | time (s) | ratio to first call | ratio to redo | radial RMS | mean radius |",
         "|---|---|---|---|---|---|---|",
