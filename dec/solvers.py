@@ -13,18 +13,20 @@ So: symmetric positive definite systems use conjugate gradients, others BiCGSTAB
 preconditioner and a relative residual tolerance; SuperLU (MMD on A^T + A) is the fallback when the
 Krylov method does not converge, for systems small enough to factor.
 
-The columns run in lockstep, in single precision where the tolerance allows (``solve``). One smoothing
-step of the default Laplacian (pv_stable, dt = 1, tolerance 1e-4 mean edge lengths), 3 columns:
+The columns run in lockstep, in single precision where the tolerance allows (``solve``), with the
+mat-vecs and elementwise updates on dec.parallel's threads. One smoothing step of the default
+Laplacian (pv_stable, dt = 1, tolerance 1e-4 mean edge lengths), 3 columns, one thread:
 
 | rows | scipy bicgstab per column | lockstep, float64 | lockstep, float32 + float64 check |
 |---|---|---|---|
 | 98,306 | 0.26 s | 0.27 s | 0.27 s |
-| 998,786 | 10.8 s | 12.2 s | 8.0 s |
+| 998,786 (noise 2.6 mean edge lengths) | 10.8 s | 12.2 s | 8.0 s |
 
 At 1M rows a mat-vec streams the matrix from memory (float32: 26 ms against 33–37 ms); at 100k it
 is compute-bound and the precision does not matter. scipy's product with several vectors at once is
 no faster per vector than single products (6.4 ms against 3 x 1.6 ms at 100k), so each step takes
-one single product per column.
+one single product per column. Two threads: 0.13 s instead of 0.18 s at 98k rows, 2.1 s instead
+of 3.3 s at 998,786 rows with 0.78 edge lengths of noise (PARALLEL_MIN_NNZ).
 """
 import numpy as np
 import scipy.sparse as sp

@@ -355,7 +355,7 @@ class AdvectionBake:
                             f"(or turn Arrows off)")
         try:
             self.mesh = mesh = blender_mesh.polymesh(blender_mesh.read_positions(me),
-                                                            blender_mesh.read_faces(me))
+                                                     blender_mesh.read_faces(me))
         except dec.MeshError as exc:
             hint = MESH_ERROR_HINTS.get(exc.kind)
             hint = hint.replace("DEC Smooth", "Lie advection") if hint else ""
