@@ -185,15 +185,32 @@ def _row_dots(X, Y):
 
 
 class _Live:
-    """The systems of a lockstep Krylov run still iterating: ``ids`` into the output, and the state
-    restricted to them (dropping finished systems keeps every step's work on live ones)."""
+    """The bookkeeping of a lockstep Krylov run on the rows of B: the output, which rows converged,
+    and the ``ids`` of those still iterating, whose state the run restricts to them (dropping
+    finished systems keeps every step's work on live ones). ``start`` is (X, R, tol) of the rows
+    not already converged at X."""
 
-    def __init__(self, k):
-        self.ids = np.arange(k)
+    def __init__(self, A, B, X, tol):
+        self.out = X.copy()
+        self.converged = np.zeros(len(B), dtype=bool)
+        R = B - _matvec_rows(A, X)
+        done = _row_norms(R) <= tol
+        self.converged[done] = True
+        self.ids = np.arange(len(B))
+        self.start = self.keep(~done, X, R, tol)
 
     def keep(self, mask, *arrays):
         self.ids = self.ids[mask]
         return [a[mask] for a in arrays]
+
+    def stop(self, stop, done, X):
+        """Store the solutions of the live rows ``stop``; ``done`` marks those that converged."""
+        self.out[self.ids[stop]] = X[stop]
+        self.converged[self.ids[done]] = True
+
+    def result(self, X):
+        self.out[self.ids] = X
+        return self.out, self.converged
 
 
 class _Stall:
@@ -217,13 +234,8 @@ def _bicgstab_rows(A, B, X, tol, maxiter, inv_diag):
     """Jacobi-preconditioned BiCGSTAB (van der Vorst 1992) on the systems A x_j = b_j, one per row of
     B (k, n), in lockstep; returns (X, converged per row). Row j stops at ||b_j - A x_j|| <= tol[j];
     a breakdown (rho = 0, <r0, v> = 0, or omega = 0 before convergence) stops it unconverged."""
-    out = X.copy()
-    converged = np.zeros(len(B), dtype=bool)
-    R = B - _matvec_rows(A, X)
-    done = _row_norms(R) <= tol
-    converged[done] = True
-    live = _Live(len(B))
-    X, R, tol = live.keep(~done, X, R, tol)
+    live = _Live(A, B, X, tol)
+    X, R, tol = live.start
     R0 = R.copy()
     P = np.zeros_like(R)
     V = np.zeros_like(R)
@@ -271,25 +283,18 @@ def _bicgstab_rows(A, B, X, tol, maxiter, inv_diag):
         stop = done | ~ok | (omega == 0) | stall.update(it, r_norms)
         rho_old = rho
         if stop.any():
-            out[live.ids[stop]] = X[stop]
-            converged[live.ids[done]] = True
+            live.stop(stop, done, X)
             X, R, R0, P, V, tol, rho_old, alpha, omega = live.keep(
                 ~stop, X, R, R0, P, V, tol, rho_old, alpha, omega)
             stall.keep(~stop)
-    out[live.ids] = X
-    return out, converged
+    return live.result(X)
 
 
 def _cg_rows(A, B, X, tol, maxiter, inv_diag):
     """Jacobi-preconditioned conjugate gradients on the systems A x_j = b_j, one per row of B (k, n),
     in lockstep; returns (X, converged per row). Row j stops at ||b_j - A x_j|| <= tol[j]."""
-    out = X.copy()
-    converged = np.zeros(len(B), dtype=bool)
-    R = B - _matvec_rows(A, X)
-    done = _row_norms(R) <= tol
-    converged[done] = True
-    live = _Live(len(B))
-    X, R, tol = live.keep(~done, X, R, tol)
+    live = _Live(A, B, X, tol)
+    X, R, tol = live.start
     Z = R * inv_diag
     P = Z.copy()
     rz = _row_dots(R, Z)
@@ -313,12 +318,10 @@ def _cg_rows(A, B, X, tol, maxiter, inv_diag):
         rz = rz_new
         stop = done | ~ok | stall.update(it, r_norms)
         if stop.any():
-            out[live.ids[stop]] = X[stop]
-            converged[live.ids[done]] = True
+            live.stop(stop, done, X)
             X, R, P, tol, rz = live.keep(~stop, X, R, P, tol, rz)
             stall.keep(~stop)
-    out[live.ids] = X
-    return out, converged
+    return live.result(X)
 
 
 def _residual(A, x, b):
