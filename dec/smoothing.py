@@ -172,7 +172,9 @@ def _step(L, M, v, tau, fi, bi, symmetric, accuracy, consume=False):
     new = v.copy()
     # RMS residual per row below `accuracy` (rows of the symmetric form carry the vertex mass)
     atol = accuracy * np.sqrt(np.sum(diag ** 2))
-    new[fi] = solve(A, rhs, spd=symmetric, rtol=0.0, atol=atol, x0=v[fi])
+    # from one Jacobi step away from the current positions (solve's jacobi_start): it removes much
+    # of the initial residual's high-frequency part, the noise
+    new[fi] = solve(A, rhs, spd=symmetric, rtol=0.0, atol=atol, x0=v[fi], jacobi_start=True)
     return new
 
 

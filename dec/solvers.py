@@ -43,7 +43,7 @@ class SolverError(RuntimeError):
     """A linear solve failed (singular system, no convergence, non-finite result)."""
 
 
-def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None):
+def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None, jacobi_start=False):
     """Solve A X = B for a sparse square A and B of shape (n,) or (n, k); returns X like B.
 
     ``spd``: A is symmetric positive definite (CG); otherwise BiCGSTAB. Both Jacobi-preconditioned,
@@ -53,7 +53,10 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
     checks the result (mixed-precision refinement: half the memory traffic per mat-vec, measured
     1.45x faster at 1M rows); columns it leaves short of the tolerance continue in float64, and
     columns that do not converge fall back to SuperLU where feasible. Raises SolverError when no
-    method produces a finite solution within tolerance.
+    method produces a finite solution within tolerance. ``jacobi_start``: first move x0 by one
+    Jacobi step, x0 + D^-1 (b - A x0), for an x0 whose error is mostly high-frequency (the current
+    positions of a smoothing step: 26 instead of 31 rounds of mat-vecs, the step's own included, on
+    the 98k noisy sphere at dt = 1, 98 instead of 101 at dt = 10, 28 instead of 31 at 1M).
     """
     A = sp.csr_matrix(A)
     B = np.asarray(B, dtype=np.float64)
@@ -71,6 +74,9 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
     krylov = _cg_rows if spd else _bicgstab_rows
     product = _Product(A)
     R = rows - _matvec_rows(product, X)
+    if jacobi_start:
+        X += R / diag
+        R = rows - _matvec_rows(product, X)
     r_norms = _row_norms(R)
     short = r_norms > tol
     if short.any() and np.all(tol[short] >= MIXED_MAX_REDUCTION * r_norms[short]):

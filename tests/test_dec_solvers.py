@@ -125,3 +125,18 @@ def test_stagnating_krylov_gives_up_after_the_stall_window_and_falls_back(monkey
     assert direct == [1]
     assert len(products) <= 2 * (solvers.STALL_ITERATIONS + 60)      # 2 products per BiCGSTAB step
     assert np.all(_residuals(A, X, B) <= 1e-8 * np.linalg.norm(B, axis=0))
+
+
+def test_jacobi_start_meets_the_same_tolerance_in_fewer_products(monkeypatch):
+    """From noisy positions (a smoothing step's start), one Jacobi step first saves Krylov steps."""
+    A, B = _system(n=24)
+    atol = 1e-4 * np.sqrt(A.shape[0]) * 0.05
+    counts = {}
+    original = solvers._matvec_rows
+    for start in (False, True):
+        calls = []
+        monkeypatch.setattr(solvers, "_matvec_rows", lambda M, X: calls.append(1) or original(M, X))
+        X = solve(A, B, rtol=0.0, atol=atol, x0=B, jacobi_start=start)
+        counts[start] = len(calls)
+        assert np.all(_residuals(A, X, B) <= 10 * atol)
+    assert counts[True] < counts[False]
