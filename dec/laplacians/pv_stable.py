@@ -23,10 +23,11 @@ Assembly (one sparse product, no sums of large matrices): L = M0^-1 P' Q with th
     P' = [M0 S2 | (sqrt(lam_jump W) J)^T | E_corner]
 where row c = (f, i) of B is row i of the face block lam_hg D_f^T C_f C_f^T D_f on f's vertices and
 E_corner puts corner c on its vertex, so M0^-1 P' Q = -S2 Z + M0^-1 (lam_jump J^T W J + lam_hg S_hg).
-The rows of Z and J are written by TwinStencil (dec/assembly.py) straight into CSR without a sort;
-P'^T is Q-shaped (its edge rows are Q's), so both factors come as CSR rows and the product is taken
-as Q^T P'^T (measured at 1M vertices: 0.6 s for scipy's transposition of P'^T in the product,
-against 1.5 s for a cached P pattern plus 0.9 s per build to fill it).
+The rows of Z and J are written by TwinStencil (dec/assembly.py) straight into CSR without a sort.
+P' is Q's transpose in shape (its edge columns are Q's edge rows), so its CSR pattern and the
+permutation taking the values of P'^T's rows (the order they are computed in) to P''s rows are
+topology only and cached: each build is one gather and one CSR product P' Q (measured at 98k
+vertices: 4 ms for the gather against 30 ms for scipy's transposition of P'^T per build).
 """
 import numpy as np
 import scipy.sparse as sp
@@ -75,9 +76,10 @@ def _jump_corner_values(mesh, scale=1.0):
 
 class _StackedPattern:
     """The topology-only part of L = M0^-1 P' Q (P' = M0 P): Q's CSR pattern [face rows |
-    interior-edge rows | corner rows] and the CSR pattern of P'^T, whose row k is column k of P':
-    1/n_f on f's vertices for face rows, Q's own row for edge rows (P' holds J^T W^1/2 where Q holds
-    W^1/2 J), 1 on the corner's vertex for corner rows. Cached on the mesh's TwinStencil."""
+    interior-edge rows | corner rows], and P''s CSR pattern with the order its values take from the
+    rows of P'^T, in which they are computed: row k of P'^T (column k of P') is 1/n_f on f's vertices
+    for face rows, Q's own row for edge rows (P' holds J^T W^1/2 where Q holds W^1/2 J), 1 on the
+    corner's vertex for corner rows. Cached on the mesh's TwinStencil."""
 
     def __init__(self, mesh, with_jump):
         st = mesh.twin_stencil
@@ -97,8 +99,14 @@ class _StackedPattern:
         nc = mesh.n_corners
         self.pt_face_part, self.pt_edge_part = slice(0, nc), slice(nc, nc + ne_nnz)
         self.pt_corner_part = slice(nc + ne_nnz, 2 * nc + ne_nnz)
-        self.pt_indptr = _compact(np.concatenate([off, nc + e_ptr[1:], nc + ne_nnz + np.arange(1, nc + 1)]))
-        self.pt_indices = np.concatenate([fv.astype(idx), e_cols, fv[st.cv_row_corner].astype(idx)])
+        pt_indptr = _compact(np.concatenate([off, nc + e_ptr[1:], nc + ne_nnz + np.arange(1, nc + 1)]))
+        pt_indices = np.concatenate([fv.astype(idx), e_cols, fv[st.cv_row_corner].astype(idx)])
+        self.pt_size = len(pt_indices)
+        # P' in CSR: transposing P'^T with its value positions as data gives P''s pattern and, as
+        # data, where each of its values sits in P'^T's row order
+        order = sp.csr_matrix((np.arange(len(pt_indices), dtype=pt_indptr.dtype), pt_indices, pt_indptr),
+                              shape=(self.n_rows, mesh.n_vertices)).tocsc()
+        self.p_order, self.p_indices, self.p_indptr = order.data, order.indices, order.indptr
 
 
 def _compact(indptr):
@@ -140,18 +148,14 @@ def pv_stable_laplacian(mesh, lam_hg=1.0, lam_jump=0.5):
                  "edge_lengths"):
         getattr(mesh, name)
     parallel.run_all(jump_rows if lam_jump else (lambda: None), z_and_hourglass_rows)
-    pt = np.empty(len(pat.pt_indices))
+    pt = np.empty(pat.pt_size)                                       # P'^T's values, row by row
     np.take(1.0 / mesh.face_degree, mesh.corner_face, out=pt[pat.pt_face_part])
     pt[pat.pt_edge_part] = q[pat.edge_part]
     pt[pat.pt_corner_part] = 1.0
     nv = mesh.n_vertices
-    # (P' Q)^T = Q^T P'^T, with Q^T and P'^T read off the CSR arrays of Q and P'^T as they are; P'^T
-    # (the smaller factor) is transposed once, its CSR data freed before the product, and the CSC
-    # result is P' Q in CSR
-    Pt = sp.csr_matrix((pt, pat.pt_indices, pat.pt_indptr), shape=(pat.n_rows, nv)).tocsc()
+    P = sp.csr_matrix((pt[pat.p_order], pat.p_indices, pat.p_indptr), shape=(nv, pat.n_rows))
     del pt
-    Lt = sp.csc_matrix((q, pat.q_indices, pat.q_indptr), shape=(nv, pat.n_rows)) @ Pt
-    del q, Pt
-    L = sp.csr_matrix((Lt.data, Lt.indices, Lt.indptr), shape=(nv, nv))
+    L = P @ sp.csr_matrix((q, pat.q_indices, pat.q_indptr), shape=(pat.n_rows, nv))
+    del q, P
     L.data *= np.repeat(inv_area, np.diff(L.indptr))
     return L, lumped_mass(mesh)
