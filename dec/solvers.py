@@ -13,6 +13,24 @@ So: symmetric positive definite systems use conjugate gradients, others BiCGSTAB
 preconditioner and a relative residual tolerance; SuperLU (MMD on A^T + A) is the fallback when the
 Krylov method does not converge, for systems small enough to factor.
 
+Non-symmetric systems try CG first (``CG_TRIAL``). CG's residual recurrence holds for any matrix, so
+whatever it returns is checked like any other iterate; it only loses its optimality, and where it
+stalls BiCGSTAB goes on. The smoothing systems of the non-symmetric Laplacians are nearly symmetric
+(pv_stable, 98k noisy sphere: the skew part of M L is 2.4 % of the symmetric part in Frobenius norm),
+and CG takes one mat-vec per step against BiCGSTAB's two. Column products per smoothing step
+(tolerance 1e-4 mean edge lengths, both starts from one Jacobi step):
+
+| pv_stable system | BiCGSTAB | CG trial, then BiCGSTAB |
+|---|---|---|
+| 98k, 0.78 h noise, dt = 1 | 122 | 99 |
+| 98k, 0.78 h noise, dt = 10 | 420 | 327 |
+| 98k, 2.6 h noise (crumpled), dt = 1 | 246 | 244 |
+| 998,786, 0.78 h noise, dt = 1 | 132 | 99 |
+| 998,786, 2.6 h noise, dt = 1 | 234 | 239 |
+
+(PV at dt = 10 on 24k: 160 against 172, the one loss measured; CG_TRIAL_WINDOW = 5 would turn it into
+143 but costs 55 products on pv_stable at dt = 10.)
+
 The columns run in lockstep, in single precision where the tolerance allows (``solve``), with the
 mat-vecs and elementwise updates on dec.parallel's threads. One smoothing step of the default
 Laplacian (pv_stable, dt = 1, tolerance 1e-4 mean edge lengths), 3 columns, one thread:
@@ -46,7 +64,8 @@ class SolverError(RuntimeError):
 def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None, jacobi_start=False):
     """Solve A X = B for a sparse square A and B of shape (n,) or (n, k); returns X like B.
 
-    ``spd``: A is symmetric positive definite (CG); otherwise BiCGSTAB. Both Jacobi-preconditioned,
+    ``spd``: A is symmetric positive definite (CG); otherwise CG on trial, then BiCGSTAB where CG
+    stalls (_trial_cg_rows). All Jacobi-preconditioned,
     run on all columns in lockstep, stopping per column at ||A x - b|| <= max(rtol ||b||, atol).
     When that asks for no more than single precision can give (a residual reduction of at most
     MIXED_MAX_REDUCTION), the Krylov method runs in float32 on the correction to x0 and float64
@@ -55,8 +74,9 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
     columns that do not converge fall back to SuperLU where feasible. Raises SolverError when no
     method produces a finite solution within tolerance. ``jacobi_start``: first move x0 by one
     Jacobi step, x0 + D^-1 (b - A x0), for an x0 whose error is mostly high-frequency (the current
-    positions of a smoothing step: 26 instead of 31 rounds of mat-vecs, the step's own included, on
-    the 98k noisy sphere at dt = 1, 98 instead of 101 at dt = 10, 28 instead of 31 at 1M).
+    positions of a smoothing step: with BiCGSTAB 26 instead of 31 rounds of mat-vecs, the step's own
+    included, on the 98k noisy sphere at dt = 1, 98 instead of 101 at dt = 10, 28 instead of 31 at
+    1M; CG's first step is a Jacobi-preconditioned one, so there it neither saves nor costs).
     """
     A = sp.csr_matrix(A)
     B = np.asarray(B, dtype=np.float64)
@@ -71,7 +91,7 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
     norms = _row_norms(rows)
     tol = np.maximum(rtol * norms, atol)
     X[norms == 0] = 0.0
-    krylov = _cg_rows if spd else _bicgstab_rows
+    krylov = _cg_rows if spd else _trial_cg_rows
     product = _Product(A)
     R = rows - _matvec_rows(product, X)
     if jacobi_start:
@@ -223,9 +243,9 @@ class _Stall:
     """Per live system: the residual norm at its last halving and the iteration it happened;
     ``update`` says which systems have gone ``window`` iterations without halving it."""
 
-    def __init__(self, r_norms, n_rows):
+    def __init__(self, r_norms, n_rows, window=None):
         self.mark, self.since = r_norms.astype(np.float64), np.zeros(len(r_norms), dtype=np.int64)
-        self.window = STALL_ITERATIONS if n_rows <= MAX_DIRECT_ROWS else STALL_WITHOUT_FALLBACK
+        self.window = window or (STALL_ITERATIONS if n_rows <= MAX_DIRECT_ROWS else STALL_WITHOUT_FALLBACK)
 
     def update(self, it, r_norms):
         halved = r_norms <= 0.5 * self.mark
@@ -296,15 +316,38 @@ def _bicgstab_rows(A, B, X, tol, maxiter, inv_diag):
     return live.result(X)
 
 
-def _cg_rows(A, B, X, tol, maxiter, inv_diag):
+#: Non-symmetric systems try conjugate gradients first (the module docstring's table), until a system
+#: goes CG_TRIAL_WINDOW iterations without halving its residual; BiCGSTAB goes on from there.
+CG_TRIAL = True
+CG_TRIAL_WINDOW = 10
+
+
+def _trial_cg_rows(A, B, X, tol, maxiter, inv_diag):
+    """CG on A x_j = b_j (rows of B), then BiCGSTAB on the systems it leaves unconverged, from CG's
+    iterate where CG reduced the residual and from X where it did not (CG can diverge on a
+    skew-dominated system); returns (X, converged per row) like _bicgstab_rows."""
+    if not CG_TRIAL:
+        return _bicgstab_rows(A, B, X, tol, maxiter, inv_diag)
+    X_cg, converged = _cg_rows(A, B, X, tol, maxiter, inv_diag, window=CG_TRIAL_WINDOW)
+    rest = np.flatnonzero(~converged)
+    if rest.size:
+        # from CG's iterate where CG reduced the residual, else from the start
+        worse = _row_norms(B[rest] - _matvec_rows(A, X_cg[rest])) > _row_norms(B[rest] - _matvec_rows(A, X[rest]))
+        start = np.where(worse[:, None], X[rest], X_cg[rest])
+        X_cg[rest], converged[rest] = _bicgstab_rows(A, B[rest], start, tol[rest], maxiter, inv_diag)
+    return X_cg, converged
+
+
+def _cg_rows(A, B, X, tol, maxiter, inv_diag, window=None):
     """Jacobi-preconditioned conjugate gradients on the systems A x_j = b_j, one per row of B (k, n),
-    in lockstep; returns (X, converged per row). Row j stops at ||b_j - A x_j|| <= tol[j]."""
+    in lockstep; returns (X, converged per row). Row j stops at ||b_j - A x_j|| <= tol[j], or
+    unconverged after ``window`` iterations without halving its residual (default: _Stall's)."""
     live = _Live(A, B, X, tol)
     X, R, tol = live.start
     Z = R * inv_diag
     P = Z.copy()
     rz = _row_dots(R, Z)
-    stall = _Stall(_row_norms(R), A.shape[0])
+    stall = _Stall(_row_norms(R), A.shape[0], window)
     for it in range(maxiter):
         if not live.ids.size:
             break

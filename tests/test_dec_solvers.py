@@ -123,13 +123,16 @@ def test_stagnating_krylov_gives_up_after_the_stall_window_and_falls_back(monkey
     monkeypatch.setattr(solvers, "_direct", lambda *args: direct.append(1) or original_direct(*args))
     X = solve(A, B, rtol=1e-10, maxiter=100_000)
     assert direct == [1]
-    assert len(products) <= 2 * (solvers.STALL_ITERATIONS + 60)      # 2 products per BiCGSTAB step
+    # CG's trial (it stalls too) plus 2 products per BiCGSTAB step; maxiter would be 200,000
+    assert len(products) <= solvers.CG_TRIAL_WINDOW + 10 + 2 * (solvers.STALL_ITERATIONS + 60)
     assert np.all(_residuals(A, X, B) <= 1e-8 * np.linalg.norm(B, axis=0))
 
 
 def test_jacobi_start_meets_the_same_tolerance_in_fewer_products(monkeypatch):
-    """From noisy positions (a smoothing step's start), one Jacobi step first saves Krylov steps."""
+    """From noisy positions (a smoothing step's start), one Jacobi step first saves BiCGSTAB steps
+    (CG's first step is a Jacobi-preconditioned one: there it neither saves nor costs)."""
     A, B = _system(n=24)
+    monkeypatch.setattr(solvers, "CG_TRIAL", False)
     atol = 1e-4 * np.sqrt(A.shape[0]) * 0.05
     counts = {}
     original = solvers._matvec_rows
@@ -140,3 +143,37 @@ def test_jacobi_start_meets_the_same_tolerance_in_fewer_products(monkeypatch):
         counts[start] = len(calls)
         assert np.all(_residuals(A, X, B) <= 10 * atol)
     assert counts[True] < counts[False]
+
+
+@pytest.mark.parametrize("name,dt", [("pv_stable", 1.0), ("pv_stable", 10.0), ("pv", 1.0), ("mean_value", 1.0)])
+def test_nearly_symmetric_systems_take_fewer_products_with_the_cg_trial(monkeypatch, name, dt):
+    """The smoothing systems of the non-symmetric Laplacians: CG first (then BiCGSTAB where it stalls)
+    meets the same tolerance as BiCGSTAB alone, in fewer mat-vecs."""
+    A, B = _system(name, n=24, dt=dt)
+    atol = 1e-4 * np.sqrt(A.shape[0]) * 0.05
+    counts = {}
+    original = solvers._matvec_rows
+    for trial in (False, True):
+        calls = []
+        monkeypatch.setattr(solvers, "CG_TRIAL", trial)
+        monkeypatch.setattr(solvers, "_matvec_rows", lambda M, X: calls.append(1) or original(M, X))
+        X = solve(A, B, rtol=0.0, atol=atol, x0=B, jacobi_start=True)
+        counts[trial] = len(calls)
+        assert np.all(_residuals(A, X, B) <= 10 * atol)
+    assert counts[True] < counts[False]
+
+
+def test_cg_trial_hands_over_to_bicgstab_from_the_better_start(monkeypatch):
+    """Where CG makes the residual worse (a skew-dominated system), BiCGSTAB starts from x0, not from
+    CG's iterate; where CG only stalls after progress, from CG's iterate."""
+    n = 2000
+    B = np.random.default_rng(0).standard_normal((n, 3))
+    original = solvers._bicgstab_rows
+    for a, from_x0 in ((20.0, True), (0.2, False)):
+        A = sp.diags([np.full(n - 1, -a), np.ones(n), np.full(n - 1, a)], [-1, 0, 1], format="csr")
+        starts = []
+        monkeypatch.setattr(solvers, "_bicgstab_rows", lambda A_, B_, X_, *rest: starts.append(X_.copy())
+                            or original(A_, B_, X_, *rest))
+        X = solve(A, B, rtol=1e-10, maxiter=100_000)
+        assert np.all(_residuals(A, X, B) <= 1e-8 * np.linalg.norm(B, axis=0))
+        assert len(starts) == 1 and np.all(starts[0] == 0) == from_x0
