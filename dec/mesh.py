@@ -94,6 +94,20 @@ def _cross(p, q):
     return out
 
 
+def _vector_area(x, c=None):
+    """a_f = 1/2 sum_i x_i x x_{i+1} (spec §1) of a stack of n-gons x (k, n, 3): for triangles and
+    quads as half the cross product of two sides or of the diagonals (the same sum, exactly, in a
+    third of the operations), otherwise about the centroid c (computed when not given); either way
+    from differences of nearby points, so accurate far from the origin."""
+    n = x.shape[1]
+    if n == 3:
+        return 0.5 * _cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])
+    if n == 4:
+        return 0.5 * _cross(x[:, 2] - x[:, 0], x[:, 3] - x[:, 1])
+    p = x - (x.mean(axis=1) if c is None else c)[:, None, :]
+    return 0.5 * _cross(p, cyclic_shift(p)).sum(axis=1)
+
+
 def cyclic_shift(a, k=1):
     """a[:, (i + k) mod n] for a stack (m, n, ...) by slicing (much faster than fancy indexing)."""
     k %= a.shape[1]
@@ -357,10 +371,9 @@ class PolyMesh:
         for g in self.groups:
             def body(sl, g=g):
                 x = v[g.verts[sl]]
-                p = x - x.mean(axis=1)[:, None, :]
-                q = cyclic_shift(p)
-                a = 0.5 * _cross(p, q).sum(axis=1)
-                e = q - p
+                a = _vector_area(x)
+                e = cyclic_shift(x)
+                e -= x
                 bad[g.faces[sl]] = (np.sqrt(np.einsum("fd,fd->f", a, a))
                                     <= 1e-12 * np.einsum("fid,fid->f", e, e))
             for_chunks(len(g.faces), body)
@@ -453,10 +466,8 @@ class PolyMesh:
             def body(sl, g=g, E=E, c=c, a=a):
                 x = self.vertices[g.verts[sl]]                         # (k, n, 3)
                 c[sl] = x.mean(axis=1)                                 # c_f
-                p = x - c[sl, None, :]
-                q = cyclic_shift(p)                                    # x_{i+1} - c_f
-                a[sl] = 0.5 * _cross(p, q).sum(axis=1)                 # a_f = 1/2 sum (x_i - c) x (x_{i+1} - c)
-                np.subtract(q, p, out=E[sl])                           # E_f
+                a[sl] = _vector_area(x, c[sl])                         # a_f
+                np.subtract(cyclic_shift(x), x, out=E[sl])             # E_f = x_{i+1} - x_i
             for_chunks(m, body)
             out.append((E, c, a))
         return out
