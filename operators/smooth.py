@@ -371,10 +371,15 @@ In Edit Mode only the selected vertices move"""
         new = flow[mesh.vertex_ids]
         if not np.isfinite(new).all() or np.abs(new).max() >= np.finfo(np.float32).max:
             raise dec.SmoothingError("the result has non-finite positions")
-        lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+        # per coordinate, on (3, n) copies: numpy reduces contiguous rows ~10x faster than the
+        # columns of an (n, 3) array
+        old_t, new_t = np.ascontiguousarray(mesh.vertices.T), np.ascontiguousarray(new.T)
+        lo, hi = old_t.min(axis=1), old_t.max(axis=1)
         centre = 0.5 * (lo + hi)
-        size_in = np.linalg.norm(mesh.vertices - centre, axis=1).max()
-        size_out = np.linalg.norm(new - centre, axis=1).max()
+
+        def size(xt):                                    # the largest distance from the centre
+            return np.sqrt(sum((x - c) ** 2 for x, c in zip(xt, centre)).max())
+        size_in, size_out = size(old_t), size(new_t)
         if size_out > MAX_GROWTH * size_in:
             raise dec.SmoothingError(f"the result is {size_out / size_in:.3g} times as large as the "
                                      f"input: the flow was unstable at this Time Step")
@@ -383,7 +388,8 @@ In Edit Mode only the selected vertices move"""
         except dec.MeshError as exc:
             raise dec.SmoothingError(f"the flow shrank the mesh too far: stored in Blender's single "
                                      f"precision, {exc}") from exc
-        spread_in, spread_out = np.ptp(mesh.vertices, axis=0).max(), np.ptp(new, axis=0).max()
+        spread_in = (hi - lo).max()
+        spread_out = (new_t.max(axis=1) - new_t.min(axis=1)).max()
         if spread_out < SHRINK_WARNING * spread_in:
             self.report({'WARNING'}, f"{job.ob.name}: the mesh shrank to "
                                      f"{100 * spread_out / spread_in:.2g} % of its size; Preserve Volume "
