@@ -566,6 +566,21 @@ class PolyMesh:
         return float(self.edge_lengths.mean())
 
     @property
+    def edge_faces(self):
+        """The faces on each edge, (nE, 2): [face of its first corner, face of the other] with -1 as
+        the second on a boundary edge (topology only; shared like ``twin_stencil``)."""
+        ef = self._topology.get("edge_faces")
+        if ef is None:
+            corner = np.empty(self.n_edges, dtype=np.int64)
+            corner[self.corner_edge] = np.arange(self.n_corners)        # one corner of each edge
+            twin = self.corner_twin[corner]
+            ef = np.stack([self.corner_face[corner],
+                           np.where(twin >= 0, self.corner_face[np.maximum(twin, 0)], -1)], axis=1)
+            ef.setflags(write=False)
+            self._topology["edge_faces"] = ef
+        return ef
+
+    @property
     def twin_stencil(self):
         """Index maps of the rows that join each side to its twin (topology only; dec.assembly.TwinStencil),
         built once and shared by every mesh of this topology (``with_vertices``)."""

@@ -180,13 +180,15 @@ def minus_z_rows(mesh, out=None, work=None):
     own = np.empty(mesh.n_corners)
     r_all = np.empty(st.group_start[-1]) if work is None else work
     for g in mesh.groups:
-        n = g.n
-        e = mesh.side_edges(g)
+        E = mesh.side_edges(g)
+        ones = np.ones((1, g.n))
         for sl in chunks(len(g.faces)):
-            x = mesh.vertices[g.verts[sl]]
-            dx = cyclic_shift(x, 1) - cyclic_shift(x, -1)                           # x_{k+1} - x_{k-1}
-            r = np.matmul(e[sl], dx.transpose(0, 2, 1))                              # (k, sides i, verts)
+            e = E[sl]
+            dx = cyclic_shift(e, -1)
+            dx += e                                                   # x_{k+1} - x_{k-1} = E_k + E_{k-1}
+            r = np.matmul(e, dx.transpose(0, 2, 1))                       # (k, sides i, verts)
             r *= ((0.5 / mesh.face_areas[g.faces[sl]])[:, None] * w[g.edges[sl]])[:, :, None]
-            own[g.corners[sl]] = -r.sum(axis=1)
+            # own: -sum_i r_ik, as a product with ones (numpy's sum over a short middle axis is 4x slower)
+            own[g.corners[sl]] = np.matmul(-ones, r)[:, 0]
             r_all[st.group_slice(g, sl)] = r.ravel()
     return st.face_rows(own, r_all, out=out)

@@ -36,7 +36,8 @@ from .. import parallel
 from ..operators import minus_z_rows
 from ..assembly import chunks
 from .base import coboundary, lumped_mass, register
-from .polygon import face_gradients, projected_side_vectors, side_range_basis
+from ..mesh import _cross, cyclic_shift
+from .polygon import projected_side_vectors, side_range_basis
 
 
 def _hourglass_blocks(mesh, g, sl):
@@ -53,23 +54,33 @@ def _hourglass_blocks(mesh, g, sl):
 def _jump_corner_values(mesh, scale=1.0):
     """Per corner (f, i) on interior edge e, s sqrt(w_e) <nu_e, G_f[:, k]> on f's vertices k (corner-vertex
     layout of TwinStencil; zero on boundary sides), s = +1 for the edge's first corner, -1 for its twin:
-    the two corners of e sum to row e of W^1/2 J."""
+    the two corners of e sum to row e of W^1/2 J.
+
+    With G_f[:, k] = -(1/2|f|) n_f x (E_k + E_{k-1}) (face_gradients: the side average of E^T A) and
+    <nu, n x d> = <nu x n, d>, the value is -(s sqrt(w_e) / 2|f|) <nu_e x n_f, E_k + E_{k-1}>."""
     st = mesh.twin_stencil
     t = mesh.edge_vectors / mesh.edge_lengths[:, None]
-    nsum = mesh.sum_over(mesh.corner_edge, mesh.face_normals[mesh.corner_face], mesh.n_edges)
-    nu = np.cross(t, nsum)
-    nu /= np.maximum(np.linalg.norm(nu, axis=1), 1e-300)[:, None]
-    area_sum = np.bincount(mesh.corner_edge, weights=mesh.face_areas[mesh.corner_face], minlength=mesh.n_edges)
-    sqrt_w = scale * np.sqrt(0.5 * area_sum * (mesh.edge_face_count == 2))
+    f0, f1 = mesh.edge_faces.T
+    inner = f1 >= 0
+    f1 = np.where(inner, f1, f0)
+    normals, areas = mesh.face_normals, mesh.face_areas
+    nu = _cross(t, normals[f0] + normals[f1])                       # across e, in the faces' mean plane
+    nu /= np.maximum(np.sqrt(np.einsum("ed,ed->e", nu, nu)), 1e-300)[:, None]
+    sqrt_w = np.where(inner, scale * np.sqrt(0.5 * (areas[f0] + areas[f1])), 0.0)
     twin_all = mesh.corner_twin
     vals = np.empty(st.group_start[-1])
     for g in mesh.groups:
+        E = mesh.side_edges(g)
         for sl in chunks(len(g.faces)):
-            G = face_gradients(mesh, g, sl)                               # (k, 3, n)
             corners, edges = g.corners[sl], g.edges[sl]
             twin = twin_all[corners]
             sign = np.where(twin < 0, 0.0, np.where(corners < twin, 1.0, -1.0))
-            coef = np.matmul(nu[edges], G) * (sign * sqrt_w[edges])[:, :, None]   # (k, n sides, n verts)
+            e = E[sl]
+            d = cyclic_shift(e, -1)
+            d += e                                                        # E_k + E_{k-1} = x_{k+1} - x_{k-1}
+            m = _cross(nu[edges], mesh.face_normals[g.faces[sl]][:, None, :])   # nu_e x n_f per side
+            coef = np.matmul(m, d.transpose(0, 2, 1))                      # (k, n sides, n verts)
+            coef *= (sign * sqrt_w[edges] * (-0.5 / areas[g.faces[sl]])[:, None])[:, :, None]
             vals[st.group_slice(g, sl)] = coef.ravel()
     return vals
 
