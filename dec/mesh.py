@@ -12,6 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
+from . import parallel
 from .assembly import chunks, for_chunks
 
 EDGE_CHUNK = 1 << 17           # per-edge work is light: larger chunks than the per-face ones
@@ -241,10 +242,12 @@ class PolyMesh:
         nxt = np.arange(1, len(corner_verts) + 1)
         nxt[offsets[1:] - 1] = offsets[:-1]
         self.corner_next = nxt
-        self._build_edges()
         self._build_groups()
         self._topology = {}                 # topology-only caches, shared by with_vertices copies
-        self._check_areas()
+        # the edges (a sort) and the per-face geometry with its zero-area check are independent: side
+        # by side on dec.parallel's threads; an edge error is raised before an area error, as in turn
+        parallel.run_all(self._build_edges, self._check_areas)
+        self._attach_group_edges()
 
     def _build_edges(self):
         nv = len(self.vertices)
@@ -326,20 +329,26 @@ class PolyMesh:
         return [int(i) for i in self.vertex_ids[np.asarray(local, dtype=np.int64)]]
 
     def _build_groups(self):
+        """The faces by degree; their ``edges`` and ``signs`` come with the edges (_attach_group_edges)."""
         groups = []
         degrees = np.unique(self.face_degree)
         if len(degrees) == 1:               # one degree (e.g. all quads): views of the corner arrays
             n, m = int(degrees[0]), self.n_faces
             corners = np.arange(m * n).reshape(m, n)
-            self.groups = [FaceGroup(n, np.arange(m), self.face_vertices.reshape(m, n),
-                                     self.corner_edge.reshape(m, n), self.corner_sign.reshape(m, n), corners)]
+            self.groups = [FaceGroup(n, np.arange(m), self.face_vertices.reshape(m, n), None, None, corners)]
             return
         for n in degrees:
             faces = np.flatnonzero(self.face_degree == n)
             corners = self.face_offsets[faces][:, None] + np.arange(n)[None, :]
-            groups.append(FaceGroup(int(n), faces, self.face_vertices[corners],
-                                    self.corner_edge[corners], self.corner_sign[corners], corners))
+            groups.append(FaceGroup(int(n), faces, self.face_vertices[corners], None, None, corners))
         self.groups = groups
+
+    def _attach_group_edges(self):
+        for g in self.groups:
+            if len(self.groups) == 1:
+                g.edges, g.signs = self.corner_edge.reshape(g.corners.shape), self.corner_sign.reshape(g.corners.shape)
+            else:
+                g.edges, g.signs = self.corner_edge[g.corners], self.corner_sign[g.corners]
 
     def _check_repeated_vertices(self):
         for n in np.unique(self.face_degree):

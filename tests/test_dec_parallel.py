@@ -63,3 +63,19 @@ def test_errstate_exceptions_and_nesting(threads):
     def outer(k):
         return sum(parallel.map_all(lambda j: k * j, range(4)))   # nested: serial in the worker
     assert parallel.map_all(outer, range(3)) == [0, 6, 12]
+
+
+@pytest.mark.parametrize("n_threads", [1, 2])
+def test_mesh_errors_keep_their_order_when_checks_run_side_by_side(threads, n_threads):
+    """PolyMesh checks its edges and its face areas on two threads: a mesh failing both reports the
+    edge error, as the serial order does; one failing only the area check reports that."""
+    threads(n_threads)
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [2, 0, 0], [3, 0, 0]], float)
+    fan = [[0, 1, 2], [1, 0, 3], [0, 1, 4]]                       # edge 0-1 on three faces
+    flat = [[1, 5, 6]]                                            # collinear: zero area
+    with pytest.raises(dec.mesh.MeshError) as both:
+        PolyMesh(v, fan + flat)
+    assert both.value.kind == "non_manifold"
+    with pytest.raises(dec.mesh.MeshError) as area:
+        PolyMesh(v, [[0, 1, 2], flat[0]], drop_unused=True)
+    assert area.value.kind == "zero_area"
