@@ -26,6 +26,34 @@ def for_chunks(n, body, size=None):
     parallel.run_all(*(lambda sl=sl: body(sl) for sl in chunks(n, size)))
 
 
+#: Rows per block of scale_rows (its temporary: the row index of every entry in the block).
+ROW_BLOCK = 1 << 16
+
+
+def scale_rows(A, s):
+    """A := diag(s) A, in place, for a CSR matrix A: block by block of rows, so that the temporary
+    repeat of s is a block's size, not A's (168 MB of fresh memory at 1M vertices for pv_stable)."""
+    indptr = A.indptr
+    for sl in chunks(A.shape[0], ROW_BLOCK):
+        lo, hi = indptr[sl.start], indptr[sl.stop]
+        A.data[lo:hi] *= np.repeat(s[sl], np.diff(indptr[sl.start:sl.stop + 1]))
+    return A
+
+
+def diagonal_positions(A):
+    """The positions in A.data of the diagonal entries of a square CSR matrix A, or None when some row
+    does not store its diagonal entry exactly once; block by block of rows, like scale_rows."""
+    indptr, found = A.indptr, []
+    for sl in chunks(A.shape[0], ROW_BLOCK):
+        lo, hi = indptr[sl.start], indptr[sl.stop]
+        rows = np.repeat(np.arange(sl.start, sl.stop, dtype=A.indices.dtype), np.diff(indptr[sl.start:sl.stop + 1]))
+        hit = np.flatnonzero(A.indices[lo:hi] == rows)
+        if len(hit) != sl.stop - sl.start or not np.array_equal(rows[hit], np.arange(sl.start, sl.stop)):
+            return None
+        found.append(hit + lo)
+    return np.concatenate(found) if found else np.zeros(0, dtype=np.int64)
+
+
 class COOBuffer:
     """Preallocated (rows, cols, vals) for ``total`` entries, filled block by block, then summed to CSR."""
 
@@ -114,6 +142,7 @@ class TwinStencil:
         n_c = deg[cf]
         twin = mesh.corner_twin
         self.inner = inner = twin >= 0
+        self.all_inner = bool(inner.all())
         t = np.where(inner, twin, 0).astype(pos)
         n_t = deg[cf[t]]
         loc_t, start_t = loc[t], self.cv_start[t]
@@ -208,14 +237,19 @@ class TwinStencil:
         start, stop, _ = sl.indices(len(g.faces))
         return slice(base + start * g.n * g.n, base + stop * g.n * g.n)
 
-    def face_rows(self, own, twin_vals, out=None):
+    def face_rows(self, own, twin_vals, out=None, own_is_scratch=False):
         """F x V rows: row f = own_f + sum_{c in f} (c's twin's values). ``own`` (C,) is in the corner
         layout (own[off[f] + k] on vertex k of f, already summed over f's corners); ``twin_vals`` is in
         the corner-vertex layout. Returns (data, indices, indptr) as scipy.sparse.csr_matrix takes them;
-        ``out``: the array to write the data into."""
-        own = np.array(own, dtype=np.float64)
-        own += np.where(self.inner, twin_vals[self.twin_slot1], 0.0)            # slot j + 1 -> own i
-        own[self.corner_next] += np.where(self.inner, twin_vals[self.twin_slot0], 0.0)   # j -> i + 1
+        ``out``: the array to write the data into; ``own_is_scratch``: ``own`` (float64) may be changed."""
+        own = own if own_is_scratch else np.array(own, dtype=np.float64)
+        closed = self.all_inner
+        t1, t0 = twin_vals[self.twin_slot1], twin_vals[self.twin_slot0]
+        if not closed:                                                           # boundary sides: no twin
+            t1[~self.inner] = 0.0
+            t0[~self.inner] = 0.0
+        own += t1                                                                # slot j + 1 -> own i
+        own[self.corner_next] += t0                                              # slot j -> own i + 1
         data = np.empty(self.face_indptr[-1]) if out is None else out
         data[self.face_own_pos] = own
         data[self.face_outer_pos] = twin_vals[self.outer_src]

@@ -191,4 +191,4 @@ def minus_z_rows(mesh, out=None, work=None):
             # own: -sum_i r_ik, as a product with ones (numpy's sum over a short middle axis is 4x slower)
             own[g.corners[sl]] = np.matmul(-ones, r)[:, 0]
             r_all[st.group_slice(g, sl)] = r.ravel()
-    return st.face_rows(own, r_all, out=out)
+    return st.face_rows(own, r_all, out=out, own_is_scratch=True)

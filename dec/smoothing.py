@@ -8,6 +8,7 @@ equivalent SPD system (M + tau S)_II V_I = (M V)_I - tau S_IB V_B is solved inst
 import numpy as np
 import scipy.sparse as sp
 
+from .assembly import diagonal_positions
 from .laplacians import LAPLACIANS
 from .mesh import MeshError, PolyMesh
 from .solvers import SolverError, solve
@@ -180,9 +181,8 @@ def _step(L, M, v, tau, fi, bi, symmetric, accuracy, consume=False):
 
 def _add_to_diagonal(A, d):
     """A + diag(d) for a CSR A, in place when every diagonal entry is stored exactly once."""
-    rows = np.repeat(np.arange(A.shape[0], dtype=A.indices.dtype), np.diff(A.indptr))
-    on_diag = np.flatnonzero(A.indices == rows)
-    if len(on_diag) == A.shape[0] and np.array_equal(rows[on_diag], np.arange(A.shape[0])):
+    on_diag = diagonal_positions(A)
+    if on_diag is not None:
         A.data[on_diag] += d
         return A
     return (A + sp.diags(d)).tocsr()

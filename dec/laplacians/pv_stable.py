@@ -34,7 +34,7 @@ import scipy.sparse as sp
 
 from .. import parallel
 from ..operators import minus_z_rows
-from ..assembly import chunks
+from ..assembly import chunks, for_chunks, scale_rows
 from .base import coboundary, lumped_mass, register
 from ..mesh import _cross, cyclic_shift
 from .polygon import projected_side_vectors, side_range_basis
@@ -51,24 +51,30 @@ def _hourglass_blocks(mesh, g, sl):
     return out
 
 
-def _jump_corner_values(mesh, scale=1.0):
+def _jump_corner_values(mesh, scale=1.0, out=None):
     """Per corner (f, i) on interior edge e, s sqrt(w_e) <nu_e, G_f[:, k]> on f's vertices k (corner-vertex
     layout of TwinStencil; zero on boundary sides), s = +1 for the edge's first corner, -1 for its twin:
-    the two corners of e sum to row e of W^1/2 J.
+    the two corners of e sum to row e of W^1/2 J. ``out``: the array to write them into.
 
     With G_f[:, k] = -(1/2|f|) n_f x (E_k + E_{k-1}) (face_gradients: the side average of E^T A) and
     <nu, n x d> = <nu x n, d>, the value is -(s sqrt(w_e) / 2|f|) <nu_e x n_f, E_k + E_{k-1}>."""
     st = mesh.twin_stencil
-    t = mesh.edge_vectors / mesh.edge_lengths[:, None]
-    f0, f1 = mesh.edge_faces.T
-    inner = f1 >= 0
-    f1 = np.where(inner, f1, f0)
     normals, areas = mesh.face_normals, mesh.face_areas
-    nu = _cross(t, normals[f0] + normals[f1])                       # across e, in the faces' mean plane
-    nu /= np.maximum(np.sqrt(np.einsum("ed,ed->e", nu, nu)), 1e-300)[:, None]
-    sqrt_w = np.where(inner, scale * np.sqrt(0.5 * (areas[f0] + areas[f1])), 0.0)
+    edge_vectors, edge_lengths, edge_faces = mesh.edge_vectors, mesh.edge_lengths, mesh.edge_faces
+    nu, sqrt_w = np.empty((mesh.n_edges, 3)), np.empty(mesh.n_edges)
+
+    def per_edge(sl):                                                # in blocks: (nE, 3) temporaries
+        f0, f1 = edge_faces[sl, 0], edge_faces[sl, 1]
+        inner = f1 >= 0
+        f1 = np.where(inner, f1, f0)
+        t = edge_vectors[sl] / edge_lengths[sl, None]
+        n = _cross(t, normals[f0] + normals[f1])                     # across e, in the faces' mean plane
+        n /= np.maximum(np.sqrt(np.einsum("ed,ed->e", n, n)), 1e-300)[:, None]
+        nu[sl] = n
+        sqrt_w[sl] = np.where(inner, scale * np.sqrt(0.5 * (areas[f0] + areas[f1])), 0.0)
+    for_chunks(mesh.n_edges, per_edge)
     twin_all = mesh.corner_twin
-    vals = np.empty(st.group_start[-1])
+    vals = np.empty(st.group_start[-1]) if out is None else out
     for g in mesh.groups:
         E = mesh.side_edges(g)
         for sl in chunks(len(g.faces)):
@@ -141,16 +147,22 @@ def pv_stable_laplacian(mesh, lam_hg=1.0, lam_jump=0.5):
     pat = _stacked_pattern(mesh, lam_jump != 0)
     inv_area = 1.0 / mesh.vertex_areas
     q = np.empty(len(pat.q_indices))
+    pt = np.empty(pat.pt_size)                                       # P'^T's values, row by row
+    layout = int(st.group_start[-1])
 
     def jump_rows():
-        st.edge_rows(_jump_corner_values(mesh, np.sqrt(lam_jump)), out=q[pat.edge_part])
+        # the jump values (corner-vertex layout) in pt's memory until edge_rows has read them
+        scratch = pt[:layout] if len(pt) >= layout else None
+        st.edge_rows(_jump_corner_values(mesh, np.sqrt(lam_jump), out=scratch), out=q[pat.edge_part])
 
     def z_and_hourglass_rows():
         b = q[pat.corner_part]
         minus_z_rows(mesh, out=q[pat.face_part], work=b)             # b: scratch until overwritten
         for g in mesh.groups:
             for sl in chunks(len(g.faces)):
-                b[st.group_slice(g, sl)] = (lam_hg * _hourglass_blocks(mesh, g, sl)).ravel()   # row i = corner (f, i)
+                blocks = _hourglass_blocks(mesh, g, sl)
+                blocks *= lam_hg
+                b[st.group_slice(g, sl)] = blocks.ravel()            # row i = corner (f, i)
 
     # the blocks of Q are independent: jump rows beside -Z and hourglass rows (the latter two share
     # the corner block's memory, -Z's scratch first) on dec.parallel's threads, once the geometry
@@ -159,7 +171,6 @@ def pv_stable_laplacian(mesh, lam_hg=1.0, lam_jump=0.5):
                  "edge_lengths"):
         getattr(mesh, name)
     parallel.run_all(jump_rows if lam_jump else (lambda: None), z_and_hourglass_rows)
-    pt = np.empty(pat.pt_size)                                       # P'^T's values, row by row
     np.take(1.0 / mesh.face_degree, mesh.corner_face, out=pt[pat.pt_face_part])
     pt[pat.pt_edge_part] = q[pat.edge_part]
     pt[pat.pt_corner_part] = 1.0
@@ -168,5 +179,4 @@ def pv_stable_laplacian(mesh, lam_hg=1.0, lam_jump=0.5):
     del pt
     L = P @ sp.csr_matrix((q, pat.q_indices, pat.q_indptr), shape=(pat.n_rows, nv))
     del q, P
-    L.data *= np.repeat(inv_area, np.diff(L.indptr))
-    return L, lumped_mass(mesh)
+    return scale_rows(L, inv_area), lumped_mass(mesh)
