@@ -254,14 +254,18 @@ class PolyMesh:
         tail = self.face_vertices
         head = self.face_vertices[self.corner_next]
         lo, hi = np.minimum(tail, head), np.maximum(tail, head)
-        key = lo * nv + hi
+        key = lo * nv
+        key += hi
         order = np.argsort(key)
         sk = key[order]
         start = np.ones(len(sk), dtype=bool)
         start[1:] = sk[1:] != sk[:-1]
-        edge_of_sorted = np.cumsum(start) - 1
+        del sk
+        edge_of_sorted = np.cumsum(start)
+        edge_of_sorted -= 1
         corner_edge = np.empty(len(key), dtype=np.int64)
         corner_edge[order] = edge_of_sorted
+        del edge_of_sorted
         first = order[start]
         edges = np.stack([lo[first], hi[first]], axis=1)
         count = np.bincount(corner_edge, minlength=len(edges))
@@ -310,8 +314,11 @@ class PolyMesh:
         # the other corner on the same edge (-1 on the boundary): corners of an edge are adjacent in `order`
         twin = np.full(len(key), -1, dtype=np.int64)
         pair = np.flatnonzero(start)[count == 2]
-        twin[order[pair]] = order[pair + 1]
-        twin[order[pair + 1]] = order[pair]
+        a = order[pair]
+        pair += 1
+        b = order[pair]
+        twin[a] = b
+        twin[b] = a
         self.corner_twin = twin
 
     def _raise_if_duplicated(self, faces):
@@ -351,9 +358,13 @@ class PolyMesh:
                 g.edges, g.signs = self.corner_edge[g.corners], self.corner_sign[g.corners]
 
     def _check_repeated_vertices(self):
-        for n in np.unique(self.face_degree):
-            faces = np.flatnonzero(self.face_degree == n)
-            s = np.sort(self.face_vertices[self.face_offsets[faces][:, None] + np.arange(n)], axis=1)
+        degrees = np.unique(self.face_degree)
+        for n in degrees:
+            if len(degrees) == 1:                            # one degree: the faces as rows, no gather
+                faces, s = np.arange(self.n_faces), np.sort(self.face_vertices.reshape(-1, n), axis=1)
+            else:
+                faces = np.flatnonzero(self.face_degree == n)
+                s = np.sort(self.face_vertices[self.face_offsets[faces][:, None] + np.arange(n)], axis=1)
             rep = np.flatnonzero((s[:, 1:] == s[:, :-1]).any(axis=1))
             if rep.size:
                 row = s[int(rep[0])]
