@@ -219,7 +219,7 @@ class _Live:
     def __init__(self, A, B, X, tol):
         self.out = X.copy()
         self.converged = np.zeros(len(B), dtype=bool)
-        R = B - _matvec_rows(A, X)
+        R = B - _matvec_rows(A, X) if X.any() else B.copy()    # the mixed-precision pass starts at 0
         done = _row_norms(R) <= tol
         self.converged[done] = True
         self.ids = np.arange(len(B))
