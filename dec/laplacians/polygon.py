@@ -30,18 +30,22 @@ def kernel_projector(ebar, normals):
     return np.eye(n)[None] - proj
 
 
-def side_range_basis(ebar, normals):
+def side_range_basis(e, normals):
     """An orthonormal basis (q1, q2) of the column space of Ebar_f (the side values of linear
-    functions), (m, n, 2): Gram–Schmidt on the in-plane coordinates of the sides, so that
-    C_f C_f^T = I - q1 q1^T - q2 q2^T (kernel_projector without forming n x n products)."""
-    u = ebar[:, 0, :] / np.linalg.norm(ebar[:, 0, :], axis=1, keepdims=True)
+    functions), (m, n, 2), from the sides E_f (m, n, 3): Gram–Schmidt on the in-plane coordinates
+    <E_i, u>, <E_i, w> in the frame u = Ebar_0/|Ebar_0|, w = n_f x u, which are Ebar's own since u and
+    w are orthogonal to n_f (so only Ebar_0 is projected). Then C_f C_f^T = I - q1 q1^T - q2 q2^T
+    (kernel_projector without forming n x n products)."""
+    e0 = e[:, 0, :]
+    u = e0 - np.einsum("fd,fd->f", e0, normals)[:, None] * normals
+    u /= np.sqrt(np.einsum("fd,fd->f", u, u))[:, None]
     w = np.cross(normals, u)
-    q = np.empty(ebar.shape[:2] + (2,))
-    a = np.einsum("fid,fd->fi", ebar, u)
-    b = np.einsum("fid,fd->fi", ebar, w)
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    q = np.empty(e.shape[:2] + (2,))
+    a = np.einsum("fid,fd->fi", e, u)
+    b = np.einsum("fid,fd->fi", e, w)
+    a /= np.sqrt(np.einsum("fi,fi->f", a, a))[:, None]
     b -= np.einsum("fi,fi->f", a, b)[:, None] * a
-    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    b /= np.sqrt(np.einsum("fi,fi->f", b, b))[:, None]
     q[:, :, 0], q[:, :, 1] = a, b
     return q
 

@@ -37,15 +37,16 @@ from ..operators import minus_z_rows
 from ..assembly import chunks, for_chunks, scale_rows
 from .base import coboundary, lumped_mass, register
 from ..mesh import _cross, cyclic_shift
-from .polygon import projected_side_vectors, side_range_basis
+from .polygon import side_range_basis
 
 
 def _hourglass_blocks(mesh, g, sl):
     """D_f^T C_f C_f^T D_f = D^T D - (D^T q)(D^T q)^T for a chunk of faces of group g, (k, n, n), with
     q an orthonormal basis of the side values of linear functions (side_range_basis)."""
     D = coboundary(g.n)
-    q = side_range_basis(projected_side_vectors(mesh, g, sl), mesh.face_normals[g.faces[sl]])
-    dq = np.roll(q, 1, axis=1) - q                                   # (D^T q)_k = q_{k-1} - q_k
+    q = side_range_basis(mesh.side_edges(g)[sl], mesh.face_normals[g.faces[sl]])
+    dq = cyclic_shift(q, -1)
+    dq -= q                                                          # (D^T q)_k = q_{k-1} - q_k
     out = np.matmul(dq, dq.transpose(0, 2, 1))
     np.subtract((D.T @ D)[None], out, out=out)
     return out
