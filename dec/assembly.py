@@ -229,6 +229,15 @@ class TwinStencil:
         src = self.__dict__.pop("_edge_outer")
         self.edge_outer_src = self.outer_src[src]
         self.edge_cols[self.edge_outer_pos] = outer_vertex[src]
+        # edge rows: where the twin's slots j + 1 and j land (own slots i and i + 1) and where they
+        # are read, per row (edge_rows does no index arithmetic)
+        c, base = self.edge_row_corner, self.__dict__.pop("_edge_base")
+        self.edge_twin_pos1, self.edge_twin_src1 = base + self.__dict__.pop("own_slot")[c], self.twin_slot1[c]
+        self.edge_twin_pos0, self.edge_twin_src0 = base + self.__dict__.pop("own_slot_next")[c], self.twin_slot0[c]
+        # face rows: the twin's slot j reaches own slot i + 1, so read it for corner i + 1 from i
+        prev = np.empty(nc, dtype=pos)
+        prev[self.corner_next] = np.arange(nc, dtype=pos)
+        self.twin_slot0_from_prev, self.inner_prev = self.__dict__.pop("twin_slot0")[prev], inner[prev]
         self.cache = {}                                  # patterns built on top of this one, by their users
 
     def group_slice(self, g, sl=slice(None)):
@@ -244,12 +253,12 @@ class TwinStencil:
         ``out``: the array to write the data into; ``own_is_scratch``: ``own`` (float64) may be changed."""
         own = own if own_is_scratch else np.array(own, dtype=np.float64)
         closed = self.all_inner
-        t1, t0 = twin_vals[self.twin_slot1], twin_vals[self.twin_slot0]
+        t1, t0 = twin_vals[self.twin_slot1], twin_vals[self.twin_slot0_from_prev]
         if not closed:                                                           # boundary sides: no twin
             t1[~self.inner] = 0.0
-            t0[~self.inner] = 0.0
+            t0[~self.inner_prev] = 0.0
         own += t1                                                                # slot j + 1 -> own i
-        own[self.corner_next] += t0                                              # slot j -> own i + 1
+        own += t0                                                                # slot j -> own i + 1
         data = np.empty(self.face_indptr[-1]) if out is None else out
         data[self.face_own_pos] = own
         data[self.face_outer_pos] = twin_vals[self.outer_src]
@@ -259,10 +268,9 @@ class TwinStencil:
         """Interior-edge rows, ordered as ``edge_row_edge``: row = the first corner's values + its
         twin's, both in the corner-vertex layout ``vals``. Returns (data, indices, indptr) as
         scipy.sparse.csr_matrix takes them; ``out``: the array to write the data into."""
-        c, base = self.edge_row_corner, self._edge_base
         data = np.empty(self.edge_indptr[-1]) if out is None else out
         data[self.edge_own_pos] = vals[self.edge_own_src]
-        data[base + self.own_slot[c]] += vals[self.twin_slot1[c]]
-        data[base + self.own_slot_next[c]] += vals[self.twin_slot0[c]]
+        data[self.edge_twin_pos1] += vals[self.edge_twin_src1]
+        data[self.edge_twin_pos0] += vals[self.edge_twin_src0]
         data[self.edge_outer_pos] = vals[self.edge_outer_src]
         return data, self.edge_cols, self.edge_indptr
