@@ -46,7 +46,8 @@ def diagonal_positions(A):
     indptr, found = A.indptr, []
     for sl in chunks(A.shape[0], ROW_BLOCK):
         lo, hi = indptr[sl.start], indptr[sl.stop]
-        rows = np.repeat(np.arange(sl.start, sl.stop, dtype=A.indices.dtype), np.diff(indptr[sl.start:sl.stop + 1]))
+        counts = np.diff(indptr[sl.start:sl.stop + 1])
+        rows = np.repeat(np.arange(sl.start, sl.stop, dtype=A.indices.dtype), counts)
         hit = np.flatnonzero(A.indices[lo:hi] == rows)
         if len(hit) != sl.stop - sl.start or not np.array_equal(rows[hit], np.arange(sl.start, sl.stop)):
             return None
@@ -232,8 +233,9 @@ class TwinStencil:
         # edge rows: where the twin's slots j + 1 and j land (own slots i and i + 1) and where they
         # are read, per row (edge_rows does no index arithmetic)
         c, base = self.edge_row_corner, self.__dict__.pop("_edge_base")
-        self.edge_twin_pos1, self.edge_twin_src1 = base + self.__dict__.pop("own_slot")[c], self.twin_slot1[c]
-        self.edge_twin_pos0, self.edge_twin_src0 = base + self.__dict__.pop("own_slot_next")[c], self.twin_slot0[c]
+        own_slot, own_slot_next = self.__dict__.pop("own_slot"), self.__dict__.pop("own_slot_next")
+        self.edge_twin_pos1, self.edge_twin_src1 = base + own_slot[c], self.twin_slot1[c]
+        self.edge_twin_pos0, self.edge_twin_src0 = base + own_slot_next[c], self.twin_slot0[c]
         # face rows: the twin's slot j reaches own slot i + 1, so read it for corner i + 1 from i
         prev = np.empty(nc, dtype=pos)
         prev[self.corner_next] = np.arange(nc, dtype=pos)

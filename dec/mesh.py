@@ -351,11 +351,11 @@ class PolyMesh:
         self.groups = groups
 
     def _attach_group_edges(self):
+        one = len(self.groups) == 1                          # one degree: views, as for the vertices
         for g in self.groups:
-            if len(self.groups) == 1:
-                g.edges, g.signs = self.corner_edge.reshape(g.corners.shape), self.corner_sign.reshape(g.corners.shape)
-            else:
-                g.edges, g.signs = self.corner_edge[g.corners], self.corner_sign[g.corners]
+            shape = g.corners.shape
+            g.edges = self.corner_edge.reshape(shape) if one else self.corner_edge[g.corners]
+            g.signs = self.corner_sign.reshape(shape) if one else self.corner_sign[g.corners]
 
     def _check_repeated_vertices(self):
         degrees = np.unique(self.face_degree)

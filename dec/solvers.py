@@ -332,7 +332,8 @@ def _trial_cg_rows(A, B, X, tol, maxiter, inv_diag):
     rest = np.flatnonzero(~converged)
     if rest.size:
         # from CG's iterate where CG reduced the residual, else from the start
-        worse = _row_norms(B[rest] - _matvec_rows(A, X_cg[rest])) > _row_norms(B[rest] - _matvec_rows(A, X[rest]))
+        r_cg = _row_norms(B[rest] - _matvec_rows(A, X_cg[rest]))
+        worse = r_cg > _row_norms(B[rest] - _matvec_rows(A, X[rest]))
         start = np.where(worse[:, None], X[rest], X_cg[rest])
         X_cg[rest], converged[rest] = _bicgstab_rows(A, B[rest], start, tol[rest], maxiter, inv_diag)
     return X_cg, converged

@@ -145,7 +145,8 @@ def test_jacobi_start_meets_the_same_tolerance_in_fewer_products(monkeypatch):
     assert counts[True] < counts[False]
 
 
-@pytest.mark.parametrize("name,dt", [("pv_stable", 1.0), ("pv_stable", 10.0), ("pv", 1.0), ("mean_value", 1.0)])
+@pytest.mark.parametrize("name,dt", [("pv_stable", 1.0), ("pv_stable", 10.0), ("pv", 1.0),
+                                     ("mean_value", 1.0)])
 def test_nearly_symmetric_systems_take_fewer_products_with_the_cg_trial(monkeypatch, name, dt):
     """The smoothing systems of the non-symmetric Laplacians: CG first (then BiCGSTAB where it stalls)
     meets the same tolerance as BiCGSTAB alone, in fewer mat-vecs."""
