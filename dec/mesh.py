@@ -587,8 +587,8 @@ class PolyMesh:
 
     @property
     def edge_faces(self):
-        """The faces on each edge, (nE, 2): [face of its first corner, face of the other] with -1 as
-        the second on a boundary edge (topology only; shared like ``twin_stencil``)."""
+        """The faces on each edge, (nE, 2): the faces of its two corners, the second -1 on a boundary
+        edge (topology only; shared like ``twin_stencil``)."""
         ef = self._topology.get("edge_faces")
         if ef is None:
             corner = np.empty(self.n_edges, dtype=np.int64)

@@ -27,16 +27,16 @@ The rows of Z and J are written by TwinStencil (dec/assembly.py) straight into C
 P' is Q's transpose in shape (its edge columns are Q's edge rows), so its CSR pattern and the
 permutation taking the values of P'^T's rows (the order they are computed in) to P''s rows are
 topology only and cached: each build is one gather and one CSR product P' Q (measured at 98k
-vertices: 4 ms for the gather against 30 ms for scipy's transposition of P'^T per build).
+vertices: 6 ms for the gather against 11-13 ms for scipy's transposition of P'^T per build).
 """
 import numpy as np
 import scipy.sparse as sp
 
 from .. import parallel
-from ..operators import minus_z_rows
 from ..assembly import chunks, for_chunks, scale_rows
-from .base import coboundary, lumped_mass, register
 from ..mesh import _cross, cyclic_shift
+from ..operators import minus_z_rows
+from .base import coboundary, lumped_mass, register
 from .polygon import side_range_basis
 
 
