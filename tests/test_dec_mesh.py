@@ -146,3 +146,22 @@ def test_check_vertices_refuses_exactly_what_with_vertices_refuses():
         assert str(got.value) == str(expected.value) and got.value.kind == expected.value.kind
         messages.append(str(got.value))
     assert messages[0].startswith("face 4 has zero area") and "2 such faces" in messages[0]
+
+
+@pytest.mark.parametrize("name", ["catmark_nonquads", "L-plane", "hexaSphere"])
+def test_edge_faces_are_the_faces_holding_each_edge(name):
+    """edge_faces: the faces whose boundary contains the edge (both endpoints, as a side), -1 in the
+    second column exactly on boundary edges; shared by copies of the same topology."""
+    m = data_mesh(name)
+    ef = m.edge_faces
+    sides = {}
+    for f in range(m.n_faces):
+        vs = list(m.face(f))
+        for a, b in zip(vs, vs[1:] + vs[:1]):
+            sides.setdefault(frozenset((int(a), int(b))), []).append(f)
+    for e, (a, b) in enumerate(m.edges):
+        expected = sorted(sides[frozenset((int(a), int(b)))])
+        got = sorted(int(f) for f in ef[e] if f >= 0)
+        assert got == expected
+    np.testing.assert_array_equal(ef[:, 1] < 0, m.boundary_edges)
+    assert m.with_vertices(m.vertices * 2.0).edge_faces is ef
