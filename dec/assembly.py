@@ -40,6 +40,39 @@ def scale_rows(A, s):
     return A
 
 
+#: Sparse products of at least this many stored entries in the left factor are split by rows.
+PRODUCT_SPLIT_MIN_NNZ = 200_000
+
+
+def csr_product(A, B):
+    """A @ B for CSR matrices, with A's rows split into one block of equal nonzero count per thread
+    of dec.parallel (scipy's product releases the GIL) and the blocks' results stacked: the same
+    rows as A @ B (measured for pv_stable's P'Q on 2 threads: 2.02 s instead of 2.07 s for the whole
+    build at 1M vertices, median of 3; 126 instead of 145 ms fastest of 10 at 98k)."""
+    threads = parallel.THREADS
+    if threads < 2 or A.nnz < PRODUCT_SPLIT_MIN_NNZ:
+        return A @ B
+    cuts = np.searchsorted(A.indptr, np.linspace(0, A.nnz, threads + 1)[1:-1])
+    bounds = [0, *sorted(set(int(c) for c in cuts) - {0, A.shape[0]}), A.shape[0]]
+
+    def block(ab):
+        a, b = ab
+        lo, hi = A.indptr[a], A.indptr[b]
+        rows = sp.csr_matrix((A.data[lo:hi], A.indices[lo:hi], A.indptr[a:b + 1] - lo),
+                             shape=(b - a, A.shape[1]))
+        return rows @ B
+    parts = parallel.map_all(block, list(zip(bounds[:-1], bounds[1:])))
+    nnz = np.cumsum([0] + [p.nnz for p in parts])
+    idx = np.result_type(*(p.indices.dtype for p in parts), *(p.indptr.dtype for p in parts))
+    if nnz[-1] > np.iinfo(np.int32).max:
+        idx = np.int64
+    indptr = np.concatenate([np.zeros(1, dtype=idx)]
+                            + [p.indptr[1:].astype(idx) + o for p, o in zip(parts, nnz[:-1])])
+    data = np.concatenate([p.data for p in parts])
+    indices = np.concatenate([p.indices.astype(idx, copy=False) for p in parts])
+    return sp.csr_matrix((data, indices, indptr), shape=(A.shape[0], B.shape[1]))
+
+
 def diagonal_positions(A):
     """The positions in A.data of the diagonal entries of a square CSR matrix A, or None when some row
     does not store its diagonal entry exactly once; block by block of rows, like scale_rows."""

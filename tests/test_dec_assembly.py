@@ -2,7 +2,10 @@
 import numpy as np
 import scipy.sparse as sp
 
+import pytest
+
 import dec.assembly as assembly
+import dec.parallel as parallel
 
 
 def _random_csr(n=300, density=0.05, seed=0):
@@ -37,3 +40,17 @@ def test_diagonal_positions(monkeypatch):
     assert assembly.diagonal_positions(B) is None
     C = sp.csr_matrix((np.ones(4), np.array([0, 0, 1, 2]), np.array([0, 2, 3, 4])), shape=(3, 3))
     assert assembly.diagonal_positions(C) is None
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_csr_product_split_by_rows_equals_the_whole_product(monkeypatch, threads):
+    monkeypatch.setattr(assembly, "PRODUCT_SPLIT_MIN_NNZ", 1)
+    monkeypatch.setattr(parallel, "THREADS", threads)
+    A, B = _random_csr(seed=2), _random_csr(seed=3)
+    C = assembly.csr_product(A, B)
+    expected = A @ B
+    C.sort_indices()
+    expected.sort_indices()
+    np.testing.assert_array_equal(C.indptr, expected.indptr)
+    np.testing.assert_array_equal(C.indices, expected.indices)
+    np.testing.assert_array_equal(C.data, expected.data)

@@ -22,6 +22,7 @@ def test_laplacian_and_solve_are_the_same_serial_and_threaded(threads, monkeypat
     import dec.solvers as solvers
     import dec.assembly as assembly
     monkeypatch.setattr(solvers, "PARALLEL_MIN_NNZ", 1)     # split even these small systems
+    monkeypatch.setattr(assembly, "PRODUCT_SPLIT_MIN_NNZ", 1)   # and their sparse products
     monkeypatch.setattr(assembly, "CHUNK", 64)               # and cut the faces into many chunks
     monkeypatch.setattr(dec.mesh, "EDGE_CHUNK", 64)
     m = primitives.cube_sphere(12) if kind == "quads" else primitives.polygon_torus(12, 9, jitter=0.1)

@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .. import parallel
-from ..assembly import chunks, for_chunks, scale_rows
+from ..assembly import chunks, csr_product, for_chunks, scale_rows
 from ..mesh import _cross, cyclic_shift
 from ..operators import minus_z_rows
 from .base import coboundary, lumped_mass, register
@@ -178,6 +178,6 @@ def pv_stable_laplacian(mesh, lam_hg=1.0, lam_jump=0.5):
     nv = mesh.n_vertices
     P = sp.csr_matrix((pt[pat.p_order], pat.p_indices, pat.p_indptr), shape=(nv, pat.n_rows))
     del pt
-    L = P @ sp.csr_matrix((q, pat.q_indices, pat.q_indptr), shape=(pat.n_rows, nv))
+    L = csr_product(P, sp.csr_matrix((q, pat.q_indices, pat.q_indptr), shape=(pat.n_rows, nv)))
     del q, P
     return scale_rows(L, inv_area), lumped_mass(mesh)
