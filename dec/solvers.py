@@ -98,8 +98,8 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
         X += R / diag
         R = rows - _matvec_rows(product, X)
     r_norms = _row_norms(R)
-    short = r_norms > tol
-    if short.any() and np.all(tol[short] >= MIXED_MAX_REDUCTION * r_norms[short]):
+    short = _rows_where(r_norms > tol)
+    if _any(short) and np.all(tol[short] >= MIXED_MAX_REDUCTION * r_norms[short]):
         # on unit residuals, so that the float32 run is the same for a scaled copy of the problem
         scale = r_norms[short][:, None]
         A32 = _Product(sp.csr_matrix((A.data.astype(np.float32), A.indices, A.indptr), shape=A.shape))
@@ -108,8 +108,8 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
                       (1.0 / diag).astype(np.float32))
         X[short] += scale * D
         R[short] = rows[short] - _matvec_rows(product, X[short])
-        short = _row_norms(R) > tol
-    if short.any():
+        short = _rows_where(_row_norms(R) > tol)
+    if _any(short):
         X[short], _ = krylov(product, rows[short], X[short], tol[short], maxiter, 1.0 / diag)
         # the recurrences' residuals can drift from the true ones: check those
         R[short] = rows[short] - _matvec_rows(product, X[short])
@@ -118,6 +118,16 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
     if failed.size:
         X[failed] = _direct(A, rows[failed].T, float(np.min(tol[failed] / norms[failed]))).T
     return X.T.reshape(B.shape).copy()
+
+
+def _rows_where(mask):
+    """The rows of a (k, n) state to work on: all of them as a slice (views, no copies of the
+    state), else the boolean mask."""
+    return slice(None) if mask.size and mask.all() else mask
+
+
+def _any(rows):
+    return isinstance(rows, slice) or rows.any()
 
 
 #: SuperLU's pivot threshold in the fallback (a diagonal pivot is kept when at least this fraction of
