@@ -40,6 +40,19 @@ def scale_rows(A, s):
     return A
 
 
+def row_blocks(A, n):
+    """A CSR matrix cut into at most n blocks of consecutive rows with about equal stored entries:
+    [(rows slice, block)], the blocks zero-copy views of A's data and indices."""
+    cuts = np.searchsorted(A.indptr, np.linspace(0, A.nnz, n + 1)[1:-1])
+    bounds = [0, *sorted(set(int(c) for c in cuts) - {0, A.shape[0]}), A.shape[0]]
+    out = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        lo, hi = A.indptr[a], A.indptr[b]
+        out.append((slice(a, b), sp.csr_matrix((A.data[lo:hi], A.indices[lo:hi], A.indptr[a:b + 1] - lo),
+                                               shape=(b - a, A.shape[1]))))
+    return out
+
+
 #: Sparse products of at least this many stored entries in the left factor are split by rows.
 PRODUCT_SPLIT_MIN_NNZ = 200_000
 
@@ -49,19 +62,9 @@ def csr_product(A, B):
     of dec.parallel (scipy's product releases the GIL) and the blocks' results stacked: the same
     rows as A @ B (measured for pv_stable's P'Q on 2 threads: 2.02 s instead of 2.07 s for the whole
     build at 1M vertices, median of 3; 126 instead of 145 ms fastest of 10 at 98k)."""
-    threads = parallel.THREADS
-    if threads < 2 or A.nnz < PRODUCT_SPLIT_MIN_NNZ:
+    if parallel.THREADS < 2 or A.nnz < PRODUCT_SPLIT_MIN_NNZ:
         return A @ B
-    cuts = np.searchsorted(A.indptr, np.linspace(0, A.nnz, threads + 1)[1:-1])
-    bounds = [0, *sorted(set(int(c) for c in cuts) - {0, A.shape[0]}), A.shape[0]]
-
-    def block(ab):
-        a, b = ab
-        lo, hi = A.indptr[a], A.indptr[b]
-        rows = sp.csr_matrix((A.data[lo:hi], A.indices[lo:hi], A.indptr[a:b + 1] - lo),
-                             shape=(b - a, A.shape[1]))
-        return rows @ B
-    parts = parallel.map_all(block, list(zip(bounds[:-1], bounds[1:])))
+    parts = parallel.map_all(lambda block: block[1] @ B, row_blocks(A, parallel.THREADS))
     nnz = np.cumsum([0] + [p.nnz for p in parts])
     idx = np.result_type(*(p.indices.dtype for p in parts), *(p.indptr.dtype for p in parts))
     if nnz[-1] > np.iinfo(np.int32).max:

@@ -51,6 +51,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from . import parallel
+from .assembly import row_blocks
 
 DEFAULT_RTOL = 1e-10
 MAX_DIRECT_ROWS = 400_000      # above this SuperLU fill-in makes a factorisation too slow or too big
@@ -160,15 +161,8 @@ class _Product:
     def __init__(self, A):
         self.A, self.dtype, self.shape = A, A.dtype, A.shape
         self.parts = []
-        threads = parallel.THREADS
-        if threads > 1 and A.nnz >= PARALLEL_MIN_NNZ:
-            cuts = np.searchsorted(A.indptr, np.linspace(0, A.nnz, threads + 1)[1:-1])
-            bounds = [0, *sorted(set(int(c) for c in cuts) - {0, A.shape[0]}), A.shape[0]]
-            for a, b in zip(bounds[:-1], bounds[1:]):
-                lo, hi = A.indptr[a], A.indptr[b]
-                block = sp.csr_matrix((A.data[lo:hi], A.indices[lo:hi], A.indptr[a:b + 1] - lo),
-                                      shape=(b - a, A.shape[1]))
-                self.parts.append((slice(a, b), block))
+        if parallel.THREADS > 1 and A.nnz >= PARALLEL_MIN_NNZ:
+            self.parts = row_blocks(A, parallel.THREADS)
 
     def __call__(self, X):
         out = np.empty((len(X), self.shape[0]), dtype=np.result_type(self.dtype, X.dtype))
