@@ -186,11 +186,8 @@ def cohomology_generators(mesh):
     in_T[np.searchsorted(e[:, 0] * nv + e[:, 1], key)] = True
     # dual graph over the non-tree edges: the two faces of an interior edge, or face and virtual face
     count, vlabel = mesh.vertex_components
-    order = np.argsort(mesh.corner_edge, kind="stable")
-    first = order[np.searchsorted(mesh.corner_edge[order], np.arange(ne))]
-    f1 = mesh.corner_face[first]
-    f2 = np.where(mesh.corner_twin[first] >= 0, mesh.corner_face[np.maximum(mesh.corner_twin[first], 0)],
-                  nf + vlabel[e[:, 0]])
+    f1, f2 = mesh.edge_faces.T
+    f2 = np.where(f2 >= 0, f2, nf + vlabel[e[:, 0]])
     cand = np.flatnonzero(~in_T)
     nd = nf + count
     D = minimum_spanning_tree(sp.csr_matrix((wts[cand], (f1[cand], f2[cand])), shape=(nd, nd))).tocoo()

@@ -587,13 +587,15 @@ class PolyMesh:
 
     @property
     def edge_faces(self):
-        """The faces on each edge, (nE, 2): the faces of its two corners, the second -1 on a boundary
-        edge (topology only; shared like ``twin_stencil``)."""
+        """The faces on each edge, (nE, 2): the face of its first corner (the lowest corner index), then
+        the face of the other corner, -1 on a boundary edge (topology only; shared like ``twin_stencil``)."""
         ef = self._topology.get("edge_faces")
         if ef is None:
             corner = np.empty(self.n_edges, dtype=np.int64)
-            corner[self.corner_edge] = np.arange(self.n_corners)        # one corner of each edge
+            corner[self.corner_edge] = np.arange(self.n_corners)        # one of the edge's corners
             twin = self.corner_twin[corner]
+            lower = (twin >= 0) & (twin < corner)
+            corner[lower], twin[lower] = twin[lower], corner[lower]     # the first one, and its twin
             ef = np.stack([self.corner_face[corner],
                            np.where(twin >= 0, self.corner_face[np.maximum(twin, 0)], -1)], axis=1)
             ef.setflags(write=False)

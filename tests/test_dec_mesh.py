@@ -150,8 +150,9 @@ def test_check_vertices_refuses_exactly_what_with_vertices_refuses():
 
 @pytest.mark.parametrize("name", ["catmark_nonquads", "L-plane", "hexaSphere"])
 def test_edge_faces_are_the_faces_holding_each_edge(name):
-    """edge_faces: the faces whose boundary contains the edge (both endpoints, as a side), -1 in the
-    second column exactly on boundary edges; shared by copies of the same topology."""
+    """edge_faces: the faces whose boundary contains the edge (both endpoints, as a side), the face
+    of its lowest corner first, -1 in the second column exactly on boundary edges; shared by copies of
+    the same topology."""
     m = data_mesh(name)
     ef = m.edge_faces
     sides = {}
@@ -164,4 +165,7 @@ def test_edge_faces_are_the_faces_holding_each_edge(name):
         got = sorted(int(f) for f in ef[e] if f >= 0)
         assert got == expected
     np.testing.assert_array_equal(ef[:, 1] < 0, m.boundary_edges)
+    first_corner = np.full(m.n_edges, m.n_corners)
+    np.minimum.at(first_corner, m.corner_edge, np.arange(m.n_corners))
+    np.testing.assert_array_equal(ef[:, 0], m.corner_face[first_corner])       # the lowest corner's face
     assert m.with_vertices(m.vertices * 2.0).edge_faces is ef

@@ -169,7 +169,7 @@ def pv_stable_laplacian(mesh, lam_hg=1.0, lam_jump=0.5):
     # the corner block's memory, -Z's scratch first) on dec.parallel's threads, once the geometry
     # they share is computed (cached properties must not be built from two threads)
     for name in ("_group_geometry", "face_areas", "face_normals", "vertex_areas", "edge_vectors",
-                 "edge_lengths"):
+                 "edge_lengths", "edge_faces"):
         getattr(mesh, name)
     parallel.run_all(jump_rows if lam_jump else (lambda: None), z_and_hourglass_rows)
     np.take(1.0 / mesh.face_degree, mesh.corner_face, out=pt[pat.pt_face_part])
