@@ -71,8 +71,9 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
     When that asks for no more than single precision can give (a residual reduction of at most
     MIXED_MAX_REDUCTION), the Krylov method runs in float32 on the correction to x0 and float64
     checks the result (mixed-precision refinement: half the memory traffic per mat-vec, measured
-    1.45x faster at 1M rows); columns it leaves short of the tolerance continue in float64, and
-    columns that do not converge fall back to SuperLU where feasible. Raises SolverError when no
+    1.45x faster at 1M rows); columns it leaves short of the tolerance continue in float64. A column
+    whose true residual ends within 10x its tolerance is kept (the recurrences' residuals can drift
+    from the true one); columns worse than that fall back to SuperLU where feasible. Raises SolverError when no
     method produces a finite solution within tolerance. ``jacobi_start``: first move x0 by one
     Jacobi step, x0 + D^-1 (b - A x0), for an x0 whose error is mostly high-frequency (the current
     positions of a smoothing step: with BiCGSTAB 26 instead of 31 rounds of mat-vecs, the step's own

@@ -32,13 +32,16 @@ def _residuals(A, X, B):
 def test_every_column_meets_its_own_tolerance(spd, name):
     A, B = _system(name, symmetric_form=spd)
     B = B * np.array([1.0, 1e-3, 1e3])                # columns on very different scales
+    exact = sla.spsolve(A.tocsc(), B)
+    smallest_singular_value = np.linalg.svd(A.toarray(), compute_uv=False)[-1]
     for rtol, atol in ((1e-8, 0.0), (0.0, 1e-6), (1e-6, 1e-9)):
         X = solve(A, B, spd=spd, rtol=rtol, atol=atol)
         tol = np.maximum(rtol * np.linalg.norm(B, axis=0), atol)
-        assert np.all(_residuals(A, X, B) <= 10 * tol)
-        exact = sla.spsolve(A.tocsc(), B)
-        # the error is bounded by the residual through the (moderate) conditioning of these systems
-        assert np.all(np.linalg.norm(X - exact, axis=0) <= 1e3 * tol)
+        residuals = _residuals(A, X, B)
+        assert np.all(residuals <= tol)                                # the stopping rule
+        # |x - x*| = |A^-1 r| <= |r| / sigma_min(A) (slack for the direct solution's own round-off)
+        bound = residuals / smallest_singular_value + 1e-12 * np.linalg.norm(exact, axis=0)
+        assert np.all(np.linalg.norm(X - exact, axis=0) <= bound)
 
 
 def test_one_column_matches_scipy_bicgstab_to_the_tolerance():
@@ -59,11 +62,11 @@ def test_mixed_precision_pass_is_used_for_loose_tolerances_and_still_meets_them(
     atol = 1e-4 * np.sqrt(A.shape[0]) * 0.05          # a smoothing-like tolerance: 1e-4 of an edge
     X = solve(A, B, rtol=0.0, atol=atol, x0=B)
     assert np.float32 in seen
-    assert np.all(_residuals(A, X, B) <= 10 * atol)
+    assert np.all(_residuals(A, X, B) <= atol)
     seen.clear()
     X = solve(A, B, rtol=1e-12, x0=B)                 # beyond single precision: float64 only
     assert np.float32 not in seen
-    assert np.all(_residuals(A, X, B) <= 10 * 1e-12 * np.linalg.norm(B, axis=0))
+    assert np.all(_residuals(A, X, B) <= 1e-12 * np.linalg.norm(B, axis=0))
 
 
 def test_zero_columns_and_converged_starts_are_returned_unchanged():
@@ -76,10 +79,13 @@ def test_zero_columns_and_converged_starts_are_returned_unchanged():
     np.testing.assert_array_equal(X, x0)
 
 
-def test_non_convergence_falls_back_to_a_direct_solve():
+def test_non_convergence_falls_back_to_a_direct_solve(monkeypatch):
     A, B = _system()
+    direct, original_direct = [], solvers._direct
+    monkeypatch.setattr(solvers, "_direct", lambda *args: direct.append(1) or original_direct(*args))
     X = solve(A, B, rtol=1e-10, maxiter=1)
-    assert np.all(_residuals(A, X, B) <= 1e-8 * np.linalg.norm(B, axis=0))
+    assert direct == [1]
+    assert np.all(_residuals(A, X, B) <= 1e-10 * np.linalg.norm(B, axis=0))
 
 
 def test_non_convergence_without_a_direct_fallback_is_a_clear_error(monkeypatch):
@@ -141,7 +147,7 @@ def test_jacobi_start_meets_the_same_tolerance_in_fewer_products(monkeypatch):
         monkeypatch.setattr(solvers, "_matvec_rows", lambda M, X: calls.append(1) or original(M, X))
         X = solve(A, B, rtol=0.0, atol=atol, x0=B, jacobi_start=start)
         counts[start] = len(calls)
-        assert np.all(_residuals(A, X, B) <= 10 * atol)
+        assert np.all(_residuals(A, X, B) <= atol)
     assert counts[True] < counts[False]
 
 
@@ -160,7 +166,7 @@ def test_nearly_symmetric_systems_take_fewer_products_with_the_cg_trial(monkeypa
         monkeypatch.setattr(solvers, "_matvec_rows", lambda M, X: calls.append(1) or original(M, X))
         X = solve(A, B, rtol=0.0, atol=atol, x0=B, jacobi_start=True)
         counts[trial] = len(calls)
-        assert np.all(_residuals(A, X, B) <= 10 * atol)
+        assert np.all(_residuals(A, X, B) <= atol)
     assert counts[True] < counts[False]
 
 
