@@ -32,10 +32,10 @@ def test_a_hit_equals_a_fresh_mesh_and_shares_the_stencil():
     np.testing.assert_array_equal(hit.vertex_areas, fresh.vertex_areas)
     for name in ("pv_stable", "pv", "aw11"):
         a, b = LAPLACIANS[name](hit)[0].toarray(), LAPLACIANS[name](fresh)[0].toarray()
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.abs(b).max(), err_msg=name)
+        np.testing.assert_array_equal(a, b, err_msg=name)
     out_hit = dec.mean_curvature_flow(hit, None, dt=1.0, iterations=2)
     out_fresh = dec.mean_curvature_flow(fresh, None, dt=1.0, iterations=2)
-    np.testing.assert_allclose(out_hit, out_fresh, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(out_hit, out_fresh)
 
 
 def test_other_faces_or_vertex_counts_miss():
