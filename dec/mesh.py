@@ -109,6 +109,12 @@ def _vector_area(x, c=None):
     return 0.5 * _cross(p, cyclic_shift(p)).sum(axis=1)
 
 
+def _zero_area(a, E):
+    """Faces of zero area relative to their own size, |a_f| <= 1e-12 sum_i |E_i|^2 (scale-free), from
+    their vector areas a (k, 3) and sides E (k, n, 3)."""
+    return np.sqrt(np.einsum("fd,fd->f", a, a)) <= 1e-12 * np.einsum("fid,fid->f", E, E)
+
+
 def cyclic_shift(a, k=1):
     """a[:, (i + k) mod n] for a stack (m, n, ...) by slicing (much faster than fancy indexing)."""
     k %= a.shape[1]
@@ -375,29 +381,30 @@ class PolyMesh:
                                 kind="repeated_vertex", faces=faces[rep[0]], vertex=vtx)
 
     def _check_areas(self):
-        # zero area relative to the face's own size: |a_f| <= 1e-12 * sum_i |E_i|^2 (scale-free)
-        sq = np.empty(self.n_faces)
-        for g, (e, _, _) in zip(self.groups, self._group_geometry):
-            sq[g.faces] = np.einsum("fid,fid->f", e, e)
-        self._raise_zero_area(np.flatnonzero(self.face_areas <= 1e-12 * sq))
+        bad = np.zeros(self.n_faces, dtype=bool)
+        for g, (E, _, a) in zip(self.groups, self._group_geometry):
+            bad[g.faces] = _zero_area(a, E)
+        self._raise_zero_area(np.flatnonzero(bad))
 
     def check_vertices(self, vertices):
         """Raise the MeshError that ``with_vertices(vertices)`` would (shape, non-finite, zero-area
         faces), without keeping any geometry: the same arithmetic, in chunks, so the same faces fail."""
-        v = _as_vertices(vertices)
-        if v.shape != self.vertices.shape:
-            raise MeshError(f"expected {self.vertices.shape} vertex array, got {v.shape}")
+        v = self._vertices_like_these(vertices)
         bad = np.zeros(self.n_faces, dtype=bool)
         for g in self.groups:
             def body(sl, g=g):
                 x = v[g.verts[sl]]
-                a = _vector_area(x)
-                e = cyclic_shift(x)
-                e -= x
-                bad[g.faces[sl]] = (np.sqrt(np.einsum("fd,fd->f", a, a))
-                                    <= 1e-12 * np.einsum("fid,fid->f", e, e))
+                E = cyclic_shift(x)
+                E -= x
+                bad[g.faces[sl]] = _zero_area(_vector_area(x), E)
             for_chunks(len(g.faces), body)
         self._raise_zero_area(np.flatnonzero(bad))
+
+    def _vertices_like_these(self, vertices):
+        v = _as_vertices(vertices)
+        if v.shape != self.vertices.shape:
+            raise MeshError(f"expected {self.vertices.shape} vertex array, got {v.shape}")
+        return v
 
     def _raise_zero_area(self, bad):
         if bad.size:
@@ -627,9 +634,7 @@ class PolyMesh:
     def with_vertices(self, vertices):
         """Same topology, new positions (no re-validation of topology; areas are re-checked)."""
         new = self.topology()
-        v = _as_vertices(vertices)
-        if v.shape != self.vertices.shape:
-            raise MeshError(f"expected {self.vertices.shape} vertex array, got {v.shape}")
+        v = self._vertices_like_these(vertices)
         v.setflags(write=False)
         new.vertices = v
         new._check_areas()
