@@ -41,3 +41,11 @@ def bm(addon):
 def core(addon):
     """The add-on's copy of the DEC core, the one the operators call."""
     return importlib.import_module(addon.__name__ + ".dec")
+
+
+@pytest.fixture(scope="module")
+def read_polymesh(bm, core):
+    """ob -> the dec PolyMesh of ob's mesh, built from its arrays (PolyMesh.from_csr, not through the
+    operators' topology cache)."""
+    return lambda ob: core.PolyMesh.from_csr(bm.read_positions(ob.data), *bm.read_faces(ob.data),
+                                             drop_unused=True)

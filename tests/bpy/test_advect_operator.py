@@ -14,9 +14,9 @@ DT = 2.0 ** -5
 
 
 @pytest.fixture(scope="module")
-def mods(addon):
-    imp = lambda name: importlib.import_module(f"{addon.__name__}.{name}")   # noqa: E731
-    return {"bm": imp("operators.blender_mesh"), "adv": imp("operators.advect"), "dec": imp("dec")}
+def mods(addon, bm, core, read_polymesh):
+    return {"bm": bm, "adv": importlib.import_module(f"{addon.__name__}.operators.advect"), "dec": core,
+            "read_polymesh": read_polymesh}
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -40,13 +40,8 @@ def paint(mods, ob, name="Col", data_type='FLOAT_COLOR'):
     return a.name
 
 
-def core_mesh(mods, ob):
-    bm = mods["bm"]
-    return mods["dec"].PolyMesh.from_csr(bm.read_positions(ob.data), *bm.read_faces(ob.data), drop_unused=True)
-
-
 def expected_states(mods, ob, beta0, k, X, n_frames, spf, scheme="rk4"):
-    mesh = core_mesh(mods, ob)
+    mesh = mods["read_polymesh"](ob)
     return mods["dec"].advect(mesh, X, beta0, k, dt=DT, steps=(n_frames - 1) * spf, scheme=scheme,
                               record_every=spf)
 
@@ -170,7 +165,7 @@ def test_vector_field_bake_plays_back_sharp_of_the_states(bpy, mods, domain):
     n, spf = 6, 3
     assert bpy.ops.mesh.dec_advect(target="VECTOR:Y0", flow='ROTATION', frame_start=1, frame_end=n,
                                    steps_per_frame=spf, dt=DT) == {'FINISHED'}
-    mesh, dec = core_mesh(mods, ob), mods["dec"]
+    mesh, dec = mods["read_polymesh"](ob), mods["dec"]
     at = "vertices" if domain == 'POINT' else "faces"
     states = expected_states(mods, ob, dec.flat(mesh, Y0, at=at), 1, mods["adv"].rotation_field("Z"), n, spf)
     want = [dec.sharp(mesh, s, at=at) for s in states]
@@ -195,7 +190,7 @@ def test_attribute_flow_and_divergence_free_part(bpy, mods):
     X = np.stack([-p[:, 1], p[:, 0], 0 * p[:, 0]], axis=1) * 0.5
     mods["bm"].write_vector_attribute(ob.data, "dec_coexact", 'POINT', X)
     states = colour_bake(bpy, mods, ob, n_frames=4, spf=2, flow='COEXACT')
-    mesh = core_mesh(mods, ob)
+    mesh = mods["read_polymesh"](ob)
     rgb = mods["bm"].read_color_attribute(ob.data, "Col")[2][:, :3]
     Xf = mods["dec"].flat(mesh, X.astype(np.float32).astype(np.float64), at="vertices")
     want = mods["dec"].advect(mesh, Xf, rgb, 0, dt=DT, steps=6, scheme="rk4", record_every=2)
@@ -216,7 +211,7 @@ def test_playback_survives_save_reload_without_the_addon(bpy, mods, addon, tmp_p
     Y0 = vector_field(mods, vec, 'POINT')
     assert bpy.ops.mesh.dec_advect(target="VECTOR:Y0", frame_start=3, frame_end=6, steps_per_frame=2,
                                    dt=DT) == {'FINISHED'}
-    mesh, dec = core_mesh(mods, vec), mods["dec"]
+    mesh, dec = mods["read_polymesh"](vec), mods["dec"]
     vstates = expected_states(mods, vec, dec.flat(mesh, Y0), 1, mods["adv"].rotation_field("Z"), 4, 2)
     vwant = [mesh.scatter_vertices(dec.sharp(mesh, s, at="vertices")) for s in vstates]
     path = tmp_path / "advect.blend"
@@ -327,7 +322,7 @@ def test_large_dt_is_sub_stepped_with_a_warning(bpy, mods, capfd):
     out = capfd.readouterr().out
     assert "Warning: Torus: dt = 0.5 exceeds the stable RK4 step" in out and "sub-steps" in out
     carrier = bpy.data.objects["DEC Carrier Torus dec_advected"]
-    mesh = core_mesh(mods, ob)
+    mesh = mods["read_polymesh"](ob)
     rgb = mods["bm"].read_color_attribute(ob.data, "Col")[2][:, :3]
     import warnings
     with warnings.catch_warnings(record=True) as caught:

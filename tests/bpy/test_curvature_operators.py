@@ -25,23 +25,19 @@ def select_only(bpy, *objects):
     bpy.context.view_layer.objects.active = objects[0]
 
 
-def core_mesh(bm, core, ob):
-    return core.PolyMesh.from_csr(bm.read_positions(ob.data), *bm.read_faces(ob.data), drop_unused=True)
-
-
 NEW_ATTRIBUTES = {"dec_gaussian", "dec_mean", "dec_dihedral_mean", "dec_curvature_color"}
 
 
 # ---------------------------------------------------------------------------------------- mesh.dec_curvature
 
-def test_curvature_attributes_are_what_dec_computes(bpy, bm, core, capfd):
+def test_curvature_attributes_are_what_dec_computes(bpy, bm, core, read_polymesh, capfd):
     bpy.ops.wm.obj_import(filepath=str(DATA / "spot_control_mesh.obj"))
     ob = bpy.context.active_object
     me = ob.data
     before = bm.mesh_snapshot(ob)
     assert bpy.ops.mesh.dec_curvature() == {'FINISHED'}
 
-    mesh = core_mesh(bm, core, ob)
+    mesh = read_polymesh(ob)
     k = core.curvature.gaussian(mesh).pointwise
     h = core.curvature.mean(mesh).pointwise                 # default Laplacian: "pv"
     np.testing.assert_allclose(attribute(me, "dec_gaussian"), k, rtol=1e-6, atol=1e-6)
@@ -66,7 +62,7 @@ def test_curvature_attributes_are_what_dec_computes(bpy, bm, core, capfd):
     assert "non-planar faces" in out
 
 
-def test_options_integrated_projected_laplacian_and_rerun(bpy, bm, core):
+def test_options_integrated_projected_laplacian_and_rerun(bpy, bm, core, read_polymesh):
     bpy.ops.wm.obj_import(filepath=str(DATA / "hexaSphere.obj"))
     ob = bpy.context.active_object
     me = ob.data
@@ -75,7 +71,7 @@ def test_options_integrated_projected_laplacian_and_rerun(bpy, bm, core):
     assert bpy.ops.mesh.dec_curvature(integrated=True, angles='PROJECTED', laplacian="cotan",
                                       color='GAUSSIAN', color_range=0.5) == {'FINISHED'}
     assert len(me.attributes) == n_attributes                # overwritten, not duplicated
-    mesh = core_mesh(bm, core, ob)
+    mesh = read_polymesh(ob)
     k = core.curvature.gaussian(mesh, angles="projected").integrated
     np.testing.assert_allclose(attribute(me, "dec_gaussian"), k, rtol=1e-5, atol=1e-7)
     assert attribute(me, "dec_gaussian").sum() == pytest.approx(4 * np.pi, rel=1e-5)   # exact GB
@@ -84,7 +80,7 @@ def test_options_integrated_projected_laplacian_and_rerun(bpy, bm, core):
     assert bpy.ops.mesh.dec_curvature(color='NONE') == {'FINISHED'}
 
 
-def test_open_mesh_boundary_is_zero_and_the_check_includes_the_boundary(bpy, bm, core, capfd):
+def test_open_mesh_boundary_is_zero_and_the_check_includes_the_boundary(bpy, bm, core, read_polymesh, capfd):
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2.0)
     ob = bpy.context.active_object
     p = bm.read_positions(ob.data)
@@ -92,7 +88,7 @@ def test_open_mesh_boundary_is_zero_and_the_check_includes_the_boundary(bpy, bm,
     bm.write_positions(ob.data, p)
     capfd.readouterr()
     assert bpy.ops.mesh.dec_curvature() == {'FINISHED'}
-    mesh = core_mesh(bm, core, ob)
+    mesh = read_polymesh(ob)
     k, h = attribute(ob.data, "dec_gaussian"), attribute(ob.data, "dec_mean")
     assert np.all(k[mesh.boundary_vertices] == 0) and np.all(h[mesh.boundary_vertices] == 0)
     assert np.any(k[~mesh.boundary_vertices] != 0)
@@ -312,12 +308,11 @@ def test_coincident_points_error_names_the_points(bpy, bm):
     assert np.array_equal(bm.read_spline(ob.data.splines[0])["co"], before)
 
 
-def test_curve_operator_registration_ui_and_menus(bpy, addon):
+def test_curve_operator_registration_ui_and_menus(bpy, addon, core):
     assert bpy.types.CURVE_OT_dec_smooth.bl_options == {'REGISTER', 'UNDO'}
     assert bpy.types.MESH_OT_dec_curvature.bl_options == {'REGISTER', 'UNDO'}
     props = bpy.ops.curve.dec_smooth.get_rna_type().properties
     assert [i.identifier for i in props["method"].enum_items] == ['POSITIONS', 'SHORTENING', 'ISOMETRIC']
-    core = importlib.import_module(addon.__name__ + ".dec")
     enum = bpy.ops.mesh.dec_curvature.get_rna_type().properties["laplacian"]
     assert [i.identifier for i in enum.enum_items] == list(core.LAPLACIANS)
     assert enum.default == core.curvature.DEFAULT_LAPLACIAN
@@ -358,9 +353,8 @@ def test_curve_operator_registration_ui_and_menus(bpy, addon):
         addon.register()
 
 
-def test_curvature_output_name_taken_by_a_vertex_group_is_an_error_that_changes_nothing(bpy, addon):
+def test_curvature_output_name_taken_by_a_vertex_group_is_an_error_that_changes_nothing(bpy, addon, bm):
     """A vertex group named like an output attribute: ERROR before anything is written."""
-    bm = importlib.import_module(addon.__name__ + ".operators.blender_mesh")
     curv = importlib.import_module(addon.__name__ + ".operators.curvature")
     bpy.ops.mesh.primitive_uv_sphere_add()
     ob = bpy.context.active_object

@@ -12,11 +12,10 @@ NEW_ATTRIBUTES = set(VECTORS) | {"dec_alpha", "dec_beta"}
 
 
 @pytest.fixture(scope="module")
-def mods(addon):
+def mods(addon, bm, core, read_polymesh):
     imp = lambda name: importlib.import_module(f"{addon.__name__}.{name}")   # noqa: E731
-    return {"bm": imp("operators.blender_mesh"), "hodge": imp("operators.hodge"),
-            "arrows": imp("operators.hodge_arrows"), "dec": imp("dec"),
-            "hd": imp("dec.hodge_decomposition")}
+    return {"bm": bm, "hodge": imp("operators.hodge"), "arrows": imp("operators.hodge_arrows"), "dec": core,
+            "hd": imp("dec.hodge_decomposition"), "read_polymesh": read_polymesh}
 
 
 def read(me, name):
@@ -25,11 +24,6 @@ def read(me, name):
     out = np.empty(len(a.data) * width, dtype=np.float32)
     a.data.foreach_get("vector" if width == 3 else "value", out)
     return a.domain, (out.reshape(-1, 3) if width == 3 else out)
-
-
-def core_mesh(mods, ob):
-    bm = mods["bm"]
-    return mods["dec"].PolyMesh.from_csr(bm.read_positions(ob.data), *bm.read_faces(ob.data), drop_unused=True)
 
 
 def expected(mods, mesh, omega, inner="aw11", components=3, domain="POINT"):
@@ -81,7 +75,7 @@ def test_default_run_writes_what_dec_computes(bpy, mods, capfd):
     ob = torus(bpy)
     before = mods["bm"].mesh_snapshot(ob)
     assert bpy.ops.mesh.dec_hodge_decompose() == {'FINISHED'}
-    mesh = core_mesh(mods, ob)
+    mesh = mods["read_polymesh"](ob)
     fn = mods["hodge"].builtin_field("SUM", mesh.vertices, axis="Z", seed=0)
     want, res = expected(mods, mesh, mods["dec"].flat(mesh, fn))
     assert_written(ob.data, want, 'POINT')
@@ -104,7 +98,7 @@ def test_face_attribute_input_dual_two_components_faces(bpy, mods):
     flow = mods["bm"].write_vector_attribute(me, "flow", 'FACE', X)
     assert bpy.ops.mesh.dec_hodge_decompose(source="ATTR:" + flow, inner='DUAL', separate_harmonic=False,
                                             domain='FACE', arrows=False) == {'FINISHED'}
-    mesh = core_mesh(mods, ob)
+    mesh = mods["read_polymesh"](ob)
     X32 = X.astype(np.float32).astype(np.float64)          # what Blender stored
     want, _ = expected(mods, mesh, mods["dec"].flat(mesh, X32, at="faces"), inner="dual",
                        components=2, domain="FACE")
@@ -123,7 +117,7 @@ def test_point_attribute_input_ignores_loose_vertices(bpy, mods):
     X[-1] = np.nan                                          # on the loose vertex: not used, no error
     mods["bm"].write_vector_attribute(me, "v", 'POINT', X)
     assert bpy.ops.mesh.dec_hodge_decompose(source="ATTR:v", arrows=False) == {'FINISHED'}
-    mesh = core_mesh(mods, ob)
+    mesh = mods["read_polymesh"](ob)
     X32 = X.astype(np.float32).astype(np.float64)[mesh.vertex_ids]
     want, _ = expected(mods, mesh, mods["dec"].flat(mesh, X32, at="vertices"))
     assert_written(me, want, 'POINT')
