@@ -165,7 +165,6 @@ class TwinStencil:
         idx = _index_dtype(mesh.n_vertices)
         cf, deg, off = mesh.corner_face.astype(pos), mesh.face_degree.astype(pos), mesh.face_offsets.astype(pos)
         fv = mesh.face_vertices.astype(idx)
-        self.corner_next = mesh.corner_next
         # corner-vertex layout by group; cv_row_* list the corner rows in layout order
         self.group_start = np.cumsum([0] + [len(g.faces) * g.n * g.n for g in mesh.groups]).astype(pos)
         self._group_base = {id(g): int(b) for g, b in zip(mesh.groups, self.group_start)}
@@ -194,7 +193,6 @@ class TwinStencil:
         np.cumsum(deg + face_outer, out=self.face_indptr[1:])
         # edge rows: one per interior edge, from its first corner c < twin(c): [n_f own | outer]
         first = np.flatnonzero(inner & (np.arange(nc) < twin)).astype(pos)
-        self.edge_row_corner, self.edge_row_edge = first, mesh.corner_edge[first]
         self.edge_indptr = np.zeros(len(first) + 1, dtype=pos)
         nf_first, no_first = n_c[first], outer_len[first]
         np.cumsum(nf_first + no_first, out=self.edge_indptr[1:])
@@ -207,15 +205,15 @@ class TwinStencil:
         self.cv_vertex = self.stacked_cols[n_face + n_edge:]
         outer_vertex = np.empty(n_outer, dtype=idx)
 
-        # three independent parts, side by side on dec.parallel's threads (each writes its own arrays)
+        # three independent parts, side by side on dec.parallel's threads (each writes its own arrays;
+        # what only the epilogue below needs is returned)
         def twin_slots():
             # the twin's slots j and j + 1; own slots i and i + 1
-            self.twin_slot0 = start_t + loc_t
             self.twin_slot1 = _wrap_add(loc_t, 1, n_t)
             self.twin_slot1 += start_t
-            self.own_slot = self.cv_start + loc
-            self.own_slot_next = _wrap_add(loc, 1, n_c)
-            self.own_slot_next += self.cv_start
+            own_slot_next = _wrap_add(loc, 1, n_c)
+            own_slot_next += self.cv_start
+            return start_t + loc_t, self.cv_start + loc, own_slot_next
 
         def face_rows():
             self.outer_src = np.empty(n_outer, dtype=pos)
@@ -252,30 +250,28 @@ class TwinStencil:
                 self.edge_own_src[own_start[sel] + k] = self.cv_start[first[sel]] + k
                 self.edge_own_pos[own_start[sel] + k] = self.edge_indptr[sel] + k
             n_eo = int(no_first.sum(dtype=np.int64))
-            self._edge_outer = np.empty(n_eo, dtype=pos)                         # outer slot index
+            edge_outer = np.empty(n_eo, dtype=pos)                               # outer slot index
             self.edge_outer_pos = np.empty(n_eo, dtype=pos)
             eo_start = np.cumsum(no_first, dtype=pos)
             eo_start -= no_first
             for k, sel in _by_offset(no_first):
-                self._edge_outer[eo_start[sel] + k] = outer_start[first[sel]] + k
+                edge_outer[eo_start[sel] + k] = outer_start[first[sel]] + k
                 self.edge_outer_pos[eo_start[sel] + k] = self.edge_indptr[sel] + nf_first[sel] + k
             self.edge_cols[self.edge_own_pos] = self.cv_vertex[self.edge_own_src]
-            self._edge_base = self.edge_indptr[:-1] - self.cv_start[first]   # own slot s of row r: base[r] + s
+            return edge_outer, self.edge_indptr[:-1] - self.cv_start[first]   # own slot s of row r: base[r] + s
 
-        parallel.run_all(face_rows, edge_rows_and_corner_rows, twin_slots)
-        src = self.__dict__.pop("_edge_outer")
-        self.edge_outer_src = self.outer_src[src]
-        self.edge_cols[self.edge_outer_pos] = outer_vertex[src]
+        _, (edge_outer, base), (twin_slot0, own_slot, own_slot_next) = parallel.run_all(
+            face_rows, edge_rows_and_corner_rows, twin_slots)
+        self.edge_outer_src = self.outer_src[edge_outer]
+        self.edge_cols[self.edge_outer_pos] = outer_vertex[edge_outer]
         # edge rows: where the twin's slots j + 1 and j land (own slots i and i + 1) and where they
         # are read, per row (edge_rows does no index arithmetic)
-        c, base = self.edge_row_corner, self.__dict__.pop("_edge_base")
-        own_slot, own_slot_next = self.__dict__.pop("own_slot"), self.__dict__.pop("own_slot_next")
-        self.edge_twin_pos1, self.edge_twin_src1 = base + own_slot[c], self.twin_slot1[c]
-        self.edge_twin_pos0, self.edge_twin_src0 = base + own_slot_next[c], self.twin_slot0[c]
+        self.edge_twin_pos1, self.edge_twin_src1 = base + own_slot[first], self.twin_slot1[first]
+        self.edge_twin_pos0, self.edge_twin_src0 = base + own_slot_next[first], twin_slot0[first]
         # face rows: the twin's slot j reaches own slot i + 1, so read it for corner i + 1 from i
         prev = np.empty(nc, dtype=pos)
-        prev[self.corner_next] = np.arange(nc, dtype=pos)
-        self.twin_slot0_from_prev, self.inner_prev = self.__dict__.pop("twin_slot0")[prev], inner[prev]
+        prev[mesh.corner_next] = np.arange(nc, dtype=pos)
+        self.twin_slot0_from_prev, self.inner_prev = twin_slot0[prev], inner[prev]
         self.cache = {}                                  # patterns built on top of this one, by their users
 
     def group_slice(self, g, sl=slice(None)):
@@ -290,9 +286,8 @@ class TwinStencil:
         the corner-vertex layout. Returns (data, indices, indptr) as scipy.sparse.csr_matrix takes them;
         ``out``: the array to write the data into; ``own_is_scratch``: ``own`` (float64) may be changed."""
         own = own if own_is_scratch else np.array(own, dtype=np.float64)
-        closed = self.all_inner
         t1, t0 = twin_vals[self.twin_slot1], twin_vals[self.twin_slot0_from_prev]
-        if not closed:                                                           # boundary sides: no twin
+        if not self.all_inner:                                                   # boundary sides: no twin
             t1[~self.inner] = 0.0
             t0[~self.inner_prev] = 0.0
         own += t1                                                                # slot j + 1 -> own i
@@ -303,9 +298,10 @@ class TwinStencil:
         return data, self.face_cols, self.face_indptr
 
     def edge_rows(self, vals, out=None):
-        """Interior-edge rows, ordered as ``edge_row_edge``: row = the first corner's values + its
-        twin's, both in the corner-vertex layout ``vals``. Returns (data, indices, indptr) as
-        scipy.sparse.csr_matrix takes them; ``out``: the array to write the data into."""
+        """Interior-edge rows, one per interior edge, in the order of its first corner c < twin(c): row
+        = the first corner's values + its twin's, both in the corner-vertex layout ``vals``. Returns
+        (data, indices, indptr) as scipy.sparse.csr_matrix takes them; ``out``: the array to write the
+        data into."""
         data = np.empty(self.edge_indptr[-1]) if out is None else out
         data[self.edge_own_pos] = vals[self.edge_own_src]
         data[self.edge_twin_pos1] += vals[self.edge_twin_src1]
