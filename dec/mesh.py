@@ -140,6 +140,19 @@ def _as_vertices(vertices):
     return np.ascontiguousarray(v)
 
 
+def _csr_face_arrays(face_offsets, face_vertices):
+    """The (offsets, face vertices) of PolyMesh.from_csr as arrays, refused unless integer."""
+    try:
+        off, fv = np.asarray(face_offsets), np.asarray(face_vertices)
+    except (TypeError, ValueError) as exc:     # ragged input
+        raise MeshError(f"face offsets and vertices must be integer arrays ({exc})", kind="shape") from None
+    if fv.size and not np.issubdtype(fv.dtype, np.integer):
+        raise MeshError(f"face indices must be integers, got dtype {fv.dtype}")
+    if off.size and not np.issubdtype(off.dtype, np.integer):
+        raise MeshError(f"face offsets must be integers, got dtype {off.dtype}")
+    return off, fv
+
+
 def _faces_to_csr(faces):
     if isinstance(faces, np.ndarray) and faces.ndim == 2 and faces.shape[1] > 0:
         m, n = faces.shape
@@ -186,14 +199,7 @@ class PolyMesh:
 
         ``face_offsets`` may have nF entries (Blender's ``loop_start``) or nF + 1 (with the total).
         """
-        try:
-            fv, off = np.asarray(face_vertices), np.asarray(face_offsets)
-        except (TypeError, ValueError) as exc:     # ragged input
-            raise MeshError(f"face offsets and vertices must be integer arrays ({exc})", kind="shape") from None
-        if fv.size and not np.issubdtype(fv.dtype, np.integer):
-            raise MeshError(f"face indices must be integers, got dtype {fv.dtype}")
-        if off.size and not np.issubdtype(off.dtype, np.integer):
-            raise MeshError(f"face offsets must be integers, got dtype {off.dtype}")
+        off, fv = _csr_face_arrays(face_offsets, face_vertices)
         off = off.astype(np.int64).ravel()
         if off.size == 0 or off[-1] != fv.size:
             off = np.append(off, fv.size)

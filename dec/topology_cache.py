@@ -14,7 +14,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from .mesh import PolyMesh, _as_vertices
+from .mesh import PolyMesh, _as_vertices, _csr_face_arrays
 
 #: The cache forgets its oldest meshes once they hold more corners than this together (at about
 #: 250 bytes of topology per corner: ~2 GB, e.g. two 1M-vertex quad meshes).
@@ -32,7 +32,7 @@ class TopologyCache:
 
     def mesh(self, positions, face_offsets, face_vertices, *, drop_unused=True):
         positions = _as_vertices(positions)     # the errors of PolyMesh.from_csr, input numbering
-        offsets, corners = np.asarray(face_offsets), np.asarray(face_vertices)
+        offsets, corners = _csr_face_arrays(face_offsets, face_vertices)
         key = (len(positions), offsets.shape, corners.shape, bool(drop_unused))
         entry = self._entries.get(key)
         if entry is not None and np.array_equal(entry[0], offsets) and np.array_equal(entry[1], corners):

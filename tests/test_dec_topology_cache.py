@@ -78,6 +78,19 @@ def test_bad_positions_give_the_errors_of_from_csr():
     assert cache.hits == 1                                 # found, then refused by the area check
 
 
+def test_face_arrays_that_equal_a_cached_mesh_but_are_not_integers_are_refused_as_by_from_csr():
+    p, off, fv = _arrays()
+    cache = TopologyCache()
+    cache.mesh(p, off, fv)
+    for bad_off, bad_fv in ((off, fv.astype(np.float64)), (off.astype(np.float64), fv)):
+        with pytest.raises(MeshError) as fresh:
+            PolyMesh.from_csr(p, bad_off, bad_fv, drop_unused=True)
+        with pytest.raises(MeshError) as cached:
+            cache.mesh(p, bad_off, bad_fv)
+        assert str(cached.value) == str(fresh.value) and "must be integers" in str(fresh.value)
+    assert (cache.hits, cache.misses) == (0, 1)
+
+
 def test_the_oldest_meshes_are_forgotten_beyond_the_corner_budget():
     a, b = _arrays(4), _arrays(5)
     corners = len(a[2]) + len(b[2])
