@@ -489,7 +489,8 @@ class PolyMesh:
     @cached_property
     def _group_geometry(self):
         """Per degree group: (E, c, a) = side vectors, centroids and vector areas (spec §1), computed
-        once, in chunks of faces on the threads (dec.parallel)."""
+        once, in chunks of faces on the threads (dec.parallel; serially when first asked for from one
+        of its tasks, as by from_csr's area check beside the edge build)."""
         out = []
         for g in self.groups:
             m, n = len(g.faces), g.n
@@ -626,8 +627,10 @@ class PolyMesh:
         return st
 
     def topology(self):
-        """A mesh sharing this one's topology and its topology caches (twin stencil, boundary), with
-        these vertices and none of the geometry computed from them."""
+        """A mesh sharing this one's topology and its topology caches (the twin stencil and edge_faces,
+        shared by all copies once any has built them; the boundary and components where already
+        computed),
+        with these vertices and none of the geometry computed from them."""
         new = PolyMesh.__new__(PolyMesh)
         for k in ("vertex_ids", "n_input_vertices", "face_offsets", "face_vertices", "face_degree",
                   "corner_face", "corner_next", "edges", "corner_edge", "corner_sign", "edge_face_count",

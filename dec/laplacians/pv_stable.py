@@ -55,7 +55,8 @@ def _hourglass_blocks(mesh, g, sl):
 def _jump_corner_values(mesh, scale=1.0, out=None):
     """Per corner (f, i) on interior edge e, s sqrt(w_e) <nu_e, G_f[:, k]> on f's vertices k (corner-vertex
     layout of TwinStencil; zero on boundary sides), s = +1 for the edge's first corner, -1 for its twin:
-    the two corners of e sum to row e of W^1/2 J. ``out``: the array to write them into.
+    the two corners of e sum to row e of W^1/2 J, times ``scale`` (sqrt(lam_jump) in the assembly).
+    ``out``: the array to write them into.
 
     With G_f[:, k] = -(1/2|f|) n_f x (E_k + E_{k-1}) (face_gradients: the side average of E^T A) and
     <nu, n x d> = <nu x n, d>, the value is -(s sqrt(w_e) / 2|f|) <nu_e x n_f, E_k + E_{k-1}>."""
