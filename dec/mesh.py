@@ -629,8 +629,7 @@ class PolyMesh:
     def topology(self):
         """A mesh sharing this one's topology and its topology caches (the twin stencil and edge_faces,
         shared by all copies once any has built them; the boundary and components where already
-        computed),
-        with these vertices and none of the geometry computed from them."""
+        computed), with these vertices and none of the geometry computed from them."""
         new = PolyMesh.__new__(PolyMesh)
         for k in ("vertex_ids", "n_input_vertices", "face_offsets", "face_vertices", "face_degree",
                   "corner_face", "corner_next", "edges", "corner_edge", "corner_sign", "edge_face_count",
