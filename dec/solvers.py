@@ -18,15 +18,16 @@ whatever it returns is checked like any other iterate; it only loses its optimal
 stalls BiCGSTAB goes on. The smoothing systems of the non-symmetric Laplacians are nearly symmetric
 (pv_stable, 98k noisy sphere: the skew part of M L is 2.4 % of the symmetric part in Frobenius norm),
 and CG takes one mat-vec per step against BiCGSTAB's two. Column products per smoothing step
-(tolerance 1e-4 mean edge lengths, both starts from one Jacobi step):
+(tolerance 1e-4 mean edge lengths, both starts from one Jacobi step; the noisy spheres of
+benchmarks/smooth_vs_blender.py, noise in mean edge lengths h of the unit sphere):
 
 | pv_stable system | BiCGSTAB | CG trial, then BiCGSTAB |
 |---|---|---|
-| 98k, 0.78 h noise, dt = 1 | 122 | 99 |
-| 98k, 0.78 h noise, dt = 10 | 420 | 327 |
-| 98k, 2.6 h noise (crumpled), dt = 1 | 246 | 244 |
-| 998,786, 0.78 h noise, dt = 1 | 132 | 99 |
-| 998,786, 2.6 h noise, dt = 1 | 234 | 239 |
+| 98k, 0.89 h noise, dt = 1 | 122 | 99 |
+| 98k, 0.89 h noise, dt = 10 | 420 | 327 |
+| 98k, 2.8 h noise (crumpled), dt = 1 | 246 | 244 |
+| 998,786, 0.89 h noise, dt = 1 | 132 | 99 |
+| 998,786, 2.8 h noise, dt = 1 | 234 | 239 |
 
 (PV at dt = 10 on 24k: 160 against 172, the one loss measured; CG_TRIAL_WINDOW = 5 would turn it into
 143 but costs 55 products on pv_stable at dt = 10.)
@@ -38,13 +39,13 @@ Laplacian (pv_stable, dt = 1, tolerance 1e-4 mean edge lengths), 3 columns, one 
 | rows | scipy bicgstab per column | lockstep, float64 | lockstep, float32 + float64 check |
 |---|---|---|---|
 | 98,306 | 0.26 s | 0.27 s | 0.27 s |
-| 998,786 (noise 2.6 mean edge lengths) | 10.8 s | 12.2 s | 8.0 s |
+| 998,786 (noise 2.8 mean edge lengths) | 10.8 s | 12.2 s | 8.0 s |
 
 At 1M rows a mat-vec streams the matrix from memory (float32: 26 ms against 33–37 ms); at 100k it
 is compute-bound and the precision does not matter. scipy's product with several vectors at once is
 no faster per vector than single products (6.4 ms against 3 x 1.6 ms at 100k), so each step takes
 one single product per column. Two threads: 0.13 s instead of 0.18 s at 98k rows, 2.1 s instead
-of 3.3 s at 998,786 rows with 0.78 edge lengths of noise (PARALLEL_MIN_NNZ).
+of 3.3 s at 998,786 rows with 0.89 edge lengths of noise (PARALLEL_MIN_NNZ).
 """
 import numpy as np
 import scipy.sparse as sp
