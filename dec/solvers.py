@@ -74,12 +74,13 @@ def solve(A, B, *, spd=False, rtol=DEFAULT_RTOL, atol=0.0, maxiter=None, x0=None
     checks the result (mixed-precision refinement: half the memory traffic per mat-vec, measured
     1.45x faster at 1M rows); columns it leaves short of the tolerance continue in float64. A column
     whose true residual ends within 10x its tolerance is kept (the recurrences' residuals can drift
-    from the true one); columns worse than that fall back to SuperLU where feasible. Raises SolverError when no
-    method produces a finite solution within tolerance. ``jacobi_start``: first move x0 by one
-    Jacobi step, x0 + D^-1 (b - A x0), for an x0 whose error is mostly high-frequency (the current
-    positions of a smoothing step: with BiCGSTAB 26 instead of 31 rounds of mat-vecs, the step's own
-    included, on the 98k noisy sphere at dt = 1, 98 instead of 101 at dt = 10, 28 instead of 31 at
-    1M; CG's first step is a Jacobi-preconditioned one, so there it neither saves nor costs).
+    from the true one); columns worse than that fall back to SuperLU where feasible. Raises
+    SolverError when no method produces a finite solution within tolerance. ``jacobi_start``: first
+    move x0 by one Jacobi step, x0 + D^-1 (b - A x0), for an x0 whose error is mostly high-frequency
+    (the current positions of a smoothing step: with BiCGSTAB 26 instead of 31 rounds of mat-vecs,
+    the step's own included, on the 98k noisy sphere at dt = 1, 98 instead of 101 at dt = 10, 28
+    instead of 31 at 1M; CG's first step is a Jacobi-preconditioned one, so there it neither saves
+    nor costs).
     """
     A = sp.csr_matrix(A)
     B = np.asarray(B, dtype=np.float64)
